@@ -1,0 +1,27 @@
+"""icr_jax: Independent Contact Regions for force-closure grasps, in JAX.
+
+Pipeline (one module per stage): mesh -> wrenches -> gws, zones (host, Qhull) ->
+inclusion (jit) -> growth (jit) -> icr (results).  See DESIGN.md and README.md.
+"""
+from .contact import Frictional, Frictionless, SoftFinger
+from .errors import (CapacityError, HullError, ICRError, InvalidContactError, InvalidGraspError,
+                     InvalidMeshError, InvalidOptionError, InvalidTaskError, NotForceClosureError,
+                     TWSNotContainedError)
+from .gws import GraspWrenchSpace, grasp_wrench_space
+from .icr import compute_icr
+from .mesh import GraspObject, from_arrays, from_trimesh, load_object
+from .result import ICRResult, Status
+from .tws import DiscreteTWS, InsphereTWS, SphereTWS
+from .wrenches import primitive_wrenches
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "load_object", "from_trimesh", "from_arrays", "GraspObject",
+    "Frictionless", "Frictional", "SoftFinger", "primitive_wrenches",
+    "SphereTWS", "InsphereTWS", "DiscreteTWS",
+    "grasp_wrench_space", "GraspWrenchSpace",
+    "compute_icr", "ICRResult", "Status",
+    "ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError", "InvalidTaskError",
+    "InvalidOptionError", "NotForceClosureError", "TWSNotContainedError", "HullError", "CapacityError",
+]

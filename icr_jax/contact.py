@@ -1,0 +1,155 @@
+"""Stage 2a: contact models.  Hashable, static descriptions of the local wrench cone.
+
+Local frame (DESIGN.md 2): z along the inward normal.  ``local_columns`` returns the
+cone's columns in the order the reference library uses:
+
+* ``Frictionless``: (0, 0, F).
+* ``Frictional``: the centre column (0, 0, F) (if ``centre_wrench``), then L edges
+  F (sin a cos t_k, sin a sin t_k, cos a), a = atan(mu), t_k = -pi + 2 pi k / L.
+* ``SoftFinger``: the frictional columns, then (0, 0, F) with torsion +mu_t F and -mu_t F
+  about the normal.
+
+Every column has norm F (the edges are not (1, mu) vectors).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Union
+
+import numpy as np
+
+from .errors import InvalidContactError
+
+__all__ = ["Frictionless", "Frictional", "SoftFinger", "ContactModel"]
+
+
+def _check_force(force):
+    if not (isinstance(force, (int, float)) and math.isfinite(force) and force > 0):
+        raise InvalidContactError(f"force must be a finite number > 0, got {force!r}")
+
+
+def _check_mu(name, mu):
+    if not (isinstance(mu, (int, float)) and math.isfinite(mu) and mu >= 0):
+        raise InvalidContactError(f"{name} must be a finite number >= 0, got {mu!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Frictionless:
+    """Frictionless point contact: one column, the normal force of magnitude ``force``."""
+
+    force: float = 1.0
+
+    def __post_init__(self):
+        _check_force(self.force)
+
+    @property
+    def kind(self) -> str:
+        return "frictionless"
+
+    def num_columns(self, dim: int = 3) -> int:
+        return 1
+
+    def local_columns(self, dim: int = 3) -> np.ndarray:
+        """(M, 4) local columns (fx, fy, fz, tau_n) for dim 3; (M, 2) (f_t, f_n) for dim 2."""
+        if dim == 2:
+            return np.array([[0.0, self.force]])
+        return np.array([[0.0, 0.0, self.force, 0.0]])
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "force": self.force}
+
+
+@dataclasses.dataclass(frozen=True)
+class Frictional:
+    """Point contact with Coulomb friction, the cone linearised with ``edges`` edges.
+
+    Args:
+      mu: friction coefficient (>= 0; mu = 0 gives L copies of the normal force).
+      edges: L, number of cone edges (>= 3 in 3-D; planar cones always have 2).
+      force: F, the magnitude of every column.
+      centre_wrench: prepend the centre column (0, 0, F), as the reference library does.
+    """
+
+    mu: float
+    edges: int = 8
+    force: float = 1.0
+    centre_wrench: bool = True
+
+    def __post_init__(self):
+        _check_mu("mu", self.mu)
+        _check_force(self.force)
+        if isinstance(self.edges, bool) or not isinstance(self.edges, (int, np.integer)) or self.edges < 3:
+            raise InvalidContactError(f"edges must be an integer >= 3, got {self.edges!r}")
+
+    @property
+    def kind(self) -> str:
+        return "frictional"
+
+    def num_columns(self, dim: int = 3) -> int:
+        return (2 if dim == 2 else int(self.edges)) + int(self.centre_wrench)
+
+    def _force_columns(self, dim):
+        F, a = float(self.force), math.atan(self.mu)
+        cols = [[0.0, F]] if dim == 2 else [[0.0, 0.0, F]]
+        cols = cols if self.centre_wrench else []
+        if dim == 2:
+            # n -/+ mu t, normalised to F; ordered as the 3-D edges at t = -pi, 0
+            cols += [[-F * math.sin(a), F * math.cos(a)], [F * math.sin(a), F * math.cos(a)]]
+            return np.array(cols)
+        L = int(self.edges)
+        th = -np.pi + 2.0 * np.pi * np.arange(L) / L
+        edges = np.stack([F * np.sin(a) * np.cos(th), F * np.sin(a) * np.sin(th),
+                          np.full(L, F * np.cos(a))], axis=1)
+        return np.concatenate([np.array(cols).reshape(-1, 3), edges], axis=0)
+
+    def local_columns(self, dim: int = 3) -> np.ndarray:
+        """(M, 4) local columns (fx, fy, fz, tau_n) for dim 3; (M, 2) (f_t, f_n) for dim 2."""
+        f = self._force_columns(dim)
+        if dim == 2:
+            return f
+        return np.concatenate([f, np.zeros((f.shape[0], 1))], axis=1)
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "mu": self.mu, "edges": int(self.edges), "force": self.force,
+                "centre_wrench": self.centre_wrench}
+
+
+@dataclasses.dataclass(frozen=True)
+class SoftFinger(Frictional):
+    """Soft-finger contact: the frictional cone plus two torsion columns.
+
+    The torsion columns are (0, 0, F) with a torque of +mu_t F and -mu_t F about the normal
+    (divided by lambda like every torque).
+    """
+
+    mu_t: float = 0.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check_mu("mu_t", self.mu_t)
+
+    @property
+    def kind(self) -> str:
+        return "soft_finger"
+
+    def num_columns(self, dim: int = 3) -> int:
+        if dim == 2:
+            raise InvalidContactError("soft-finger contacts exist only for 3-D objects")
+        return super().num_columns(dim) + 2
+
+    def local_columns(self, dim: int = 3) -> np.ndarray:
+        if dim == 2:
+            raise InvalidContactError("soft-finger contacts exist only for 3-D objects")
+        base = super().local_columns(dim)
+        F, t = float(self.force), float(self.mu_t) * float(self.force)
+        tors = np.array([[0.0, 0.0, F, t], [0.0, 0.0, F, -t]])
+        return np.concatenate([base, tors], axis=0)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["mu_t"] = self.mu_t
+        return d
+
+
+ContactModel = Union[Frictionless, Frictional, SoftFinger]

@@ -1,0 +1,64 @@
+"""Errors raised by icr_jax.
+
+Every error a public function raises on bad input is an :class:`ICRError` (a
+``ValueError``), so ``except icr.ICRError`` catches all of them.  Batch functions
+never raise for a single grasp: they report a :class:`~icr_jax.result.Status`
+per grasp instead (diffrax style), and ``throw=True`` turns a bad status into
+the matching error for eager use.
+"""
+from __future__ import annotations
+
+
+class ICRError(ValueError):
+    """Base class of every error icr_jax raises on bad input or impossible tasks."""
+
+
+class InvalidMeshError(ICRError):
+    """The mesh cannot be used: missing/non-unit normals, NaN coordinates, bad faces, ..."""
+
+
+class InvalidGraspError(ICRError):
+    """The grasp ids are out of range, repeated, or of the wrong shape or dtype."""
+
+
+class InvalidContactError(ICRError):
+    """A contact model parameter is out of range (mu < 0, edges < 3, force <= 0, ...)."""
+
+
+class InvalidTaskError(ICRError):
+    """A task wrench space is malformed (negative radius, NaN wrenches, wrong shape)."""
+
+
+class NotForceClosureError(ICRError):
+    """The grasp wrench space does not contain the origin in its interior.
+
+    ``insphere_radius`` holds min_h b_h (<= 1e-10 for a grasp that is not force closure).
+    """
+
+    def __init__(self, message: str, insphere_radius: float = float("nan")):
+        super().__init__(message)
+        self.insphere_radius = insphere_radius
+
+
+class TWSNotContainedError(ICRError):
+    """The task wrench space is not inside the grasp wrench space.
+
+    ``worst_facet`` is the facet with the largest violation eps_h - b_h, ``violation`` that amount.
+    """
+
+    def __init__(self, message: str, worst_facet: int = -1, violation: float = float("nan")):
+        super().__init__(message)
+        self.worst_facet = worst_facet
+        self.violation = violation
+
+
+class HullError(ICRError):
+    """Qhull failed on the grasp wrenches with every option set tried (or the hull is degenerate)."""
+
+
+class CapacityError(ICRError):
+    """A static capacity was too small (reported as an overflow flag and re-allocated internally)."""
+
+
+class InvalidOptionError(ICRError):
+    """An option has an unknown value (e.g. test="lps")."""

@@ -1,0 +1,91 @@
+"""Stage 3a: the grasp wrench space (host).  Qhull of a grasp's primitive wrenches.
+
+Qhull runs through ``scipy.spatial.ConvexHull`` with the reference library's options
+(``"Q0"``: no pre-merging; scipy always adds ``"Qt"``, simplicial facets).  ``Q0`` raises
+precision errors on some real grasps; then the hull is retried with scipy's default
+merging, then joggled (``"QJ"``), and the options used are recorded (DESIGN.md 5).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Optional, Sequence
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from .errors import HullError
+
+__all__ = ["GraspWrenchSpace", "grasp_wrench_space", "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
+
+FORCE_CLOSURE_EPS = 1e-10
+# (label, options passed to scipy); scipy adds "Qt" to each.
+QHULL_ATTEMPTS: tuple = (("Q0 Qt", "Q0"), ("Qx Qt", None), ("QJ Qt", "QJ"))
+
+
+class GraspWrenchSpace(NamedTuple):
+    """The H-representation of a grasp's GWS.
+
+    Attributes:
+      wrenches: (N*M, K) the grasp's primitive wrenches, finger by finger, column by column.
+      A: (H, K) inward unit facet normals.
+      b: (H,) offsets, a_h . w + b_h >= 0 inside.
+      simplices: (H, K) point ids (into ``wrenches``) of each simplicial facet.
+      vertices: (V,) sorted point ids that are hull vertices.
+      insphere_radius: min_h b_h.
+      qhull_options: the Qhull options that succeeded (e.g. "Q0 Qt").
+      num_columns: M, wrenches per finger.
+    """
+
+    wrenches: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    simplices: np.ndarray
+    vertices: np.ndarray
+    insphere_radius: float
+    qhull_options: str
+    num_columns: int
+
+    @property
+    def force_closure(self) -> bool:
+        return bool(self.insphere_radius > FORCE_CLOSURE_EPS)
+
+    @property
+    def num_facets(self) -> int:
+        return int(self.A.shape[0])
+
+
+def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] = None) -> GraspWrenchSpace:
+    """Convex hull of a grasp's wrenches.
+
+    Args:
+      grasp_wrenches: (N, M, K) primitive wrenches of the grasp's N vertices.
+      attempts: (label, scipy options) pairs tried in order; default ``QHULL_ATTEMPTS``.
+    Raises:
+      HullError: the wrenches span fewer than K dimensions, or every attempt failed.
+    """
+    gw = np.asarray(grasp_wrenches, dtype=np.float64)
+    N, M, K = gw.shape
+    pts = gw.reshape(N * M, K)
+    if not np.all(np.isfinite(pts)):
+        raise HullError("the grasp's wrenches contain non-finite values")
+    # A flat point set has no interior: Qhull would fail or (joggled) return a sliver.
+    centred = pts - pts.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False) if len(pts) > 1 else np.zeros(1)
+    rank = int((sv > 1e-12 * max(float(sv[0]), 1e-300)).sum()) if sv.size else 0
+    if len(pts) <= K or rank < K:
+        raise HullError(f"degenerate grasp wrench space: {len(pts)} wrenches spanning {rank} of {K} "
+                        f"dimensions (the contacts are too few, coplanar or repeated)")
+    errors = []
+    for label, opts in attempts or QHULL_ATTEMPTS:
+        try:
+            hull = ConvexHull(pts, qhull_options=opts)
+        except (QhullError, ValueError) as exc:
+            errors.append(f"{label}: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}")
+            continue
+        eq = hull.equations
+        A = -eq[:, :K]
+        b = -eq[:, K]
+        return GraspWrenchSpace(wrenches=pts, A=np.ascontiguousarray(A), b=np.ascontiguousarray(b),
+                                simplices=np.asarray(hull.simplices, dtype=np.int64),
+                                vertices=np.sort(np.asarray(hull.vertices, dtype=np.int64)),
+                                insphere_radius=float(b.min()), qhull_options=label, num_columns=M)
+    raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))

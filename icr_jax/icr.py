@@ -1,0 +1,322 @@
+"""Stage 6: the entry point.  mesh -> wrenches -> GWS and zones (host) -> tests and growth (jit) -> result."""
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import growth as _growth
+from .contact import ContactModel, Frictional, Frictionless, SoftFinger
+from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError, InvalidOptionError,
+                     InvalidTaskError, NotForceClosureError, TWSNotContainedError)
+from .gws import GraspWrenchSpace, grasp_wrench_space
+from .inclusion import TESTS, band_for, decide_host
+from .mesh import GraspObject
+from .result import ICRResult, Status
+from .tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace, epsilon, radius
+from .wrenches import wrench_table
+from .zones import SearchZones, search_zones
+
+__all__ = ["compute_icr", "prepare_grasp", "PreparedGrasp", "EXPLORES", "check_grasp"]
+
+EXPLORES = ("connected", "all")
+STRATEGIES = ("auto", "frontier", "dense")
+
+
+def default_contact() -> Frictional:
+    return Frictional(mu=0.5, edges=8)
+
+
+def default_tws() -> InsphereTWS:
+    return InsphereTWS(scale=0.75)
+
+
+# ----------------------------------------------------------------------------- validation
+
+def check_grasp(obj: GraspObject, grasp) -> np.ndarray:
+    """The grasp as an int64 array (N,), or InvalidGraspError naming the problem."""
+    if isinstance(grasp, (str, bytes)):
+        raise InvalidGraspError(f"a grasp is a sequence of vertex ids, got {grasp!r}")
+    try:
+        g = np.asarray(grasp)
+    except Exception:
+        raise InvalidGraspError(f"a grasp is a sequence of vertex ids, got {grasp!r}") from None
+    if g.ndim != 1 or g.size == 0:
+        raise InvalidGraspError(f"a grasp must be a 1-D sequence of vertex ids, got shape {g.shape}")
+    if g.dtype == bool or not (np.issubdtype(g.dtype, np.integer)):
+        if g.dtype.kind == "f" and np.all(np.isfinite(g)) and np.all(g == np.round(g)):
+            g = g.astype(np.int64)
+        else:
+            raise InvalidGraspError(f"grasp ids must be integers, got dtype {g.dtype}: {g.tolist()}")
+    g = g.astype(np.int64)
+    S = obj.num_points
+    bad = (g < 0) | (g >= S)
+    if bad.any():
+        raise InvalidGraspError(f"grasp id {int(g[bad][0])} is out of range 0..{S - 1} (grasp {g.tolist()})")
+    u, c = np.unique(g, return_counts=True)
+    if (c > 1).any():
+        raise InvalidGraspError(f"grasp id {int(u[c > 1][0])} is repeated (grasp {g.tolist()})")
+    return g
+
+
+def check_options(contact, tws, test, explore, strategy="auto", obj: Optional[GraspObject] = None):
+    if not isinstance(contact, (Frictionless, Frictional, SoftFinger)):
+        raise InvalidContactError(f"contact must be Frictionless(), Frictional(...) or SoftFinger(...), got {contact!r}")
+    if not isinstance(tws, (SphereTWS, InsphereTWS, DiscreteTWS)):
+        raise InvalidTaskError(f"tws must be SphereTWS, InsphereTWS or DiscreteTWS, got {tws!r}")
+    if test not in TESTS:
+        raise InvalidOptionError(f"test must be one of {TESTS}, got {test!r}")
+    if explore not in EXPLORES:
+        raise InvalidOptionError(f"explore must be one of {EXPLORES}, got {explore!r}")
+    if strategy not in STRATEGIES:
+        raise InvalidOptionError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+    if obj is not None and isinstance(tws, DiscreteTWS) and tws.wrenches.shape[1] != obj.wrench_dim:
+        raise InvalidTaskError(f"DiscreteTWS wrenches have {tws.wrenches.shape[1]} entries; this object's "
+                               f"wrenches have {obj.wrench_dim}")
+
+
+# ----------------------------------------------------------------------------- host preparation
+
+class PreparedGrasp(NamedTuple):
+    """Host-side data of one grasp: its GWS, eps, padded zones and status."""
+
+    grasp: np.ndarray
+    status: Status
+    message: str
+    gws: Optional[GraspWrenchSpace]
+    eps: Optional[np.ndarray]
+    zones: Optional[SearchZones]
+    tws_radius: float
+    seconds: float
+
+
+def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
+                  capacity: Optional[tuple] = None) -> PreparedGrasp:
+    """Qhull, eps and search zones of one grasp; never raises for a grasp-specific failure."""
+    t0 = time.perf_counter()
+    N = len(grasp)
+    try:
+        gws = grasp_wrench_space(W64[grasp])
+    except HullError as exc:
+        return PreparedGrasp(grasp, Status.HULL_FAILED, str(exc), None, None, None, math.nan,
+                             time.perf_counter() - t0)
+    if not gws.force_closure:
+        msg = (f"grasp {grasp.tolist()} is not force closure: GWS insphere radius "
+               f"{gws.insphere_radius:.6g} <= 1e-10")
+        return PreparedGrasp(grasp, Status.NOT_FORCE_CLOSURE, msg, gws, None, None, math.nan,
+                             time.perf_counter() - t0)
+    eps = epsilon(tws, gws.A, gws.b)
+    viol = eps - gws.b
+    r = radius(tws, gws.b)
+    if viol.max() > 0:
+        h = int(np.argmax(viol))
+        msg = (f"the task wrench space is not inside the grasp wrench space of {grasp.tolist()}: facet {h} "
+               f"(b = {gws.b[h]:.6g}) is crossed by {viol[h]:.6g} (TWS reaches {eps[h]:.6g}; GWS insphere "
+               f"radius {gws.insphere_radius:.6g})")
+        return PreparedGrasp(grasp, Status.TWS_NOT_CONTAINED, msg, gws, eps, None, r,
+                             time.perf_counter() - t0)
+    zones = search_zones(gws, eps, N, capacity)
+    return PreparedGrasp(grasp, Status.OK, "", gws, eps, zones, r, time.perf_counter() - t0)
+
+
+def raise_for(prep: PreparedGrasp):
+    """Turn a non-OK prepared grasp into its ICRError."""
+    if prep.status == Status.HULL_FAILED:
+        raise HullError(prep.message)
+    if prep.status == Status.NOT_FORCE_CLOSURE:
+        raise NotForceClosureError(prep.message, prep.gws.insphere_radius)
+    if prep.status == Status.TWS_NOT_CONTAINED:
+        viol = prep.eps - prep.gws.b
+        h = int(np.argmax(viol))
+        raise TWSNotContainedError(prep.message, h, float(viol[h]))
+    if prep.status != Status.OK:
+        raise ICRError(prep.message)
+
+
+# ----------------------------------------------------------------------------- device data
+
+def float_dtype():
+    """The JAX default float type: float64 under jax_enable_x64, else float32 (never changed by us)."""
+    return jnp.zeros(()).dtype if jnp.zeros((), dtype=float).dtype == jnp.float64 else jnp.dtype(jnp.float32)
+
+
+def device_tables(obj: GraspObject, contact: ContactModel, dtype):
+    """(W (S+1, M, K), nbr (S+1, D) int32, wrench scale) on the device, cached per contact and dtype."""
+    cache = obj.__dict__.setdefault("_device_cache", {})
+    key = (contact, jnp.dtype(dtype).name)
+    hit = cache.get(key)
+    if hit is None:
+        W64 = wrench_table(obj, contact)
+        S, M, K = W64.shape
+        Wp = np.concatenate([W64, np.zeros((1, M, K))], axis=0)
+        nb = obj.neighbor_table()
+        nbp = np.concatenate([nb, np.full((1, nb.shape[1]), S, np.int32)], axis=0)
+        scale = float(np.linalg.norm(W64, axis=-1).max())
+        hit = (jnp.asarray(Wp, dtype=dtype), jnp.asarray(nbp, dtype=jnp.int32), scale)
+        cache[key] = hit
+    return hit
+
+
+def decision_band(dtype, wscale: float, eps: np.ndarray) -> float:
+    return band_for(dtype, wscale + float(np.abs(eps).max()) + 1e-9)
+
+
+def resolve_on_host(test: str, W64: np.ndarray, zones: SearchZones, pairs) -> tuple[list, int]:
+    """Exact float64 decisions for (finger, vertex) pairs.  Returns ([(n, s, passes)], lp solves)."""
+    out, solves = [], 0
+    for n, s in pairs:
+        ok, k = decide_host(test, zones.A[n], zones.e[n], W64[s], int(zones.count[n]))
+        out.append((int(n), int(s), ok))
+        solves += k
+    return out, solves
+
+
+def _grow(test, explore, strategy, Wd, nbd, seeds, A, e, overrides, band, S, queue_capacity, chunk):
+    """One device pass.  Returns (member (N,S) np bool, undecided (N,S) np bool)."""
+    if explore == "connected" and strategy == "frontier":
+        Q = queue_capacity
+        while True:
+            g = _growth.grow_connected(Wd, nbd, seeds, A, e, overrides, band, test=test,
+                                       queue_capacity=Q, chunk=chunk)
+            if not bool(g.overflow):
+                return np.asarray(g.member), np.asarray(g.undecided)
+            Q = min(4 * Q, S)  # the queue never holds more than S ids, so this terminates
+    ok, und = _growth.decide_all(Wd, A, e, overrides, band, test=test)
+    ok, und = np.asarray(ok)[:, :S], np.asarray(und)[:, :S]
+    return ok, und
+
+
+def _finish(test, explore, strategy, ok, nbd, seeds):
+    if explore == "all":
+        m = ok.copy()
+        m[np.arange(len(seeds)), np.asarray(seeds)] = True
+        return m
+    if strategy == "frontier":
+        return ok
+    return np.asarray(_growth.connected_component(jnp.asarray(ok), nbd, seeds))
+
+
+def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dtype, chunk=16,
+                 queue_capacity=None):
+    """Device pass(es) plus host re-decisions for one prepared OK grasp.
+
+    Returns (masks (N, S) bool, host decisions, lp solves, kernel seconds, host seconds).
+    """
+    Wd, nbd, wscale = device_tables(obj, contact, dtype)
+    W64 = wrench_table(obj, contact)
+    S = obj.num_points
+    N = len(prep.grasp)
+    zones = prep.zones
+    band = decision_band(dtype, wscale, prep.eps)
+    A = jnp.asarray(zones.A, dtype)
+    e = jnp.asarray(zones.e, dtype)
+    seeds = jnp.asarray(prep.grasp, jnp.int32)
+    overrides = np.zeros((N, S + 1), np.int8)
+    Q = queue_capacity or min(S, 2048)
+    t_kernel = t_host = 0.0
+    n_host = n_lp = 0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        ok, und = _grow(test, explore, strategy, Wd, nbd, seeds, A, e, jnp.asarray(overrides), band, S, Q, chunk)
+        t_kernel += time.perf_counter() - t0
+        if not und.any():
+            break
+        t0 = time.perf_counter()
+        pairs = np.argwhere(und)
+        decided, k = resolve_on_host(test, W64, zones, pairs)
+        for n, s, passes in decided:
+            overrides[n, s] = _growth.PASS if passes else _growth.FAIL
+        n_host += len(decided)
+        n_lp += k
+        t_host += time.perf_counter() - t0
+        if explore == "all" or strategy == "dense":
+            ok = np.where(overrides[:, :S] == _growth.PASS, True, np.where(overrides[:, :S] == _growth.FAIL, False, ok))
+            break
+    else:  # pragma: no cover - two runs always suffice (see growth.py)
+        raise RuntimeError("growth did not settle after host re-decisions")
+    t0 = time.perf_counter()
+    masks = _finish(test, explore, strategy, ok, nbd, seeds)
+    t_kernel += time.perf_counter() - t0
+    return masks, n_host, n_lp, t_kernel, t_host
+
+
+def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
+    d = {
+        "model": obj.name,
+        "num_vertices": obj.num_points,
+        "origin": obj.origin_kind,
+        "origin_point": [float(x) for x in obj.origin],
+        "lambda": float(obj.lam),
+        "contact": contact.describe(),
+        "tws": tws.describe(),
+        "test": test,
+        "explore": explore,
+        "dtype": jnp.dtype(dtype).name,
+    }
+    if grasp is not None:
+        d["grasp"] = [int(x) for x in grasp]
+    return d
+
+
+def make_result(obj, prep, masks, conds, timing, n_host=0, n_lp=0) -> ICRResult:
+    N, S = len(prep.grasp), obj.num_points
+    if masks is None:
+        masks = np.zeros((N, S), bool)
+    regions = tuple(np.flatnonzero(m).astype(np.int64) for m in masks)
+    gws = prep.gws
+    return ICRResult(
+        regions=regions, masks=masks, sizes=masks.sum(axis=1).astype(np.int64), grasp=prep.grasp,
+        status=prep.status, insphere_radius=gws.insphere_radius if gws is not None else math.nan,
+        tws_radius=prep.tws_radius, qhull_options=gws.qhull_options if gws is not None else "",
+        num_facets=gws.num_facets if gws is not None else 0,
+        num_zones=prep.zones.count if prep.zones is not None else np.zeros(N, np.int64),
+        host_decisions=n_host, lp_solves=n_lp, conditions=conds, timing_s=timing, message=prep.message,
+        gws=gws)
+
+
+def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
+                tws: Optional[TaskWrenchSpace] = None, test: str = "primitive", explore: str = "connected",
+                strategy: str = "auto", throw: bool = True, chunk: int = 16) -> ICRResult:
+    """Independent contact regions of one grasp.
+
+    Args:
+      obj: the object (``load_object``).
+      grasp: (N,) distinct vertex ids, the seeds.
+      contact: contact model (default ``Frictional(mu=0.5, edges=8)``), the same for every finger.
+      tws: task wrench space (default ``InsphereTWS(0.75)``, the paper's benchmark TWS).
+      test: "primitive" (paper Alg. 3) or "lp" (Alg. 2, exact: decisions equal HiGHS's).
+      explore: "connected" (each region is the component of qualifying vertices holding its
+        seed, as the paper's BFS) or "all" (every qualifying vertex, plus the seed).
+      strategy: "frontier" (test only the growing regions' neighbours; default for "connected"),
+        "dense" (test every vertex, then components; default for "all"), or "auto".
+      throw: raise an ICRError when the grasp is not force closure, its hull fails or the TWS
+        is not contained; with ``throw=False`` a result with that ``status`` and empty regions.
+      chunk: vertices per finger tested per growth step.
+    Returns:
+      ICRResult.
+    """
+    t_start = time.perf_counter()
+    contact = default_contact() if contact is None else contact
+    tws = default_tws() if tws is None else tws
+    check_options(contact, tws, test, explore, strategy, obj)
+    g = check_grasp(obj, grasp)
+    if strategy == "auto":
+        strategy = "frontier" if explore == "connected" else "dense"
+    dtype = float_dtype()
+    W64 = wrench_table(obj, contact)
+    prep = prepare_grasp(W64, g, tws)
+    conds = conditions(obj, contact, tws, test, explore, dtype, g)
+    conds["qhull_options"] = prep.gws.qhull_options if prep.gws is not None else ""
+    timing = {"hull": prep.seconds, "kernel": 0.0, "host": 0.0}
+    if prep.status != Status.OK:
+        if throw:
+            raise_for(prep)
+        timing["total"] = time.perf_counter() - t_start
+        return make_result(obj, prep, None, conds, timing)
+    masks, n_host, n_lp, tk, th = run_prepared(obj, contact, prep, test, explore, strategy, dtype, chunk)
+    timing.update(kernel=tk, host=th, total=time.perf_counter() - t_start)
+    return make_result(obj, prep, masks, conds, timing, n_host, n_lp)

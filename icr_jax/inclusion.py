@@ -1,0 +1,162 @@
+"""Stage 4: inclusion tests of candidate vertices in a finger's search zones (jit).
+
+For candidate s and zone z of its finger, G = A_z W_s^T + e_z (R x M: rows are the
+zone's facets, columns the vertex's primitive wrenches).
+
+* Primitive test (paper Alg. 3): s passes zone z iff some column has max_r G[r, m] <= 0.
+* LP test (paper Alg. 2): s passes zone z iff the value of the matrix game
+  min_{alpha in simplex} max_r (G alpha)_r is <= LP_THRESHOLD (1e-9).
+
+The device decides what it can *certify* with a margin ``band`` that covers its own
+rounding (so float32 and float64 decide alike): a column or a two-column segment that is
+<= threshold - band on every row proves a pass; a row that is > threshold + band on
+every column proves a fail (every convex combination then violates that facet).  What
+it cannot certify is returned as undecided and re-decided on the host in float64
+(``decide_host``: the same certificates exactly, then HiGHS on Algorithm 2's LP).
+A vertex passes when it passes every zone of its finger.
+"""
+from __future__ import annotations
+
+import itertools
+from functools import lru_cache
+
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["LP_THRESHOLD", "candidate_values", "primitive_decide", "lp_decide", "decide",
+           "decide_host", "band_for"]
+
+LP_THRESHOLD = 1e-9
+TESTS = ("primitive", "lp")
+
+
+def band_for(dtype, scale: float) -> float:
+    """Decision margin for values of magnitude ``scale`` computed in ``dtype``.
+
+    A value a.w + e sums 6 products of unit-scale terms: 64 ulps of the scale bounds its
+    rounding error with room to spare (float32: 7.6e-6 x scale, float64: 1.4e-14 x scale).
+    """
+    return float(64.0 * np.finfo(np.dtype(dtype)).eps * scale)
+
+
+def candidate_values(A, e, Wc):
+    """G (C, Z, R, M) for one finger's zones A (Z, R, K), e (Z, R) and candidates Wc (C, M, K)."""
+    return jnp.einsum("zrk,cmk->czrm", A, Wc) + e[None, :, :, None]
+
+
+def primitive_decide(G, band):
+    """(passes, decided), each (C,), from G (C, Z, R, M); ties (G = 0) pass."""
+    colmax = G.max(axis=2)
+    sure = jnp.all(jnp.any(colmax <= -band, axis=-1), axis=-1)
+    possible = jnp.all(jnp.any(colmax <= band, axis=-1), axis=-1)
+    return sure, sure | ~possible
+
+
+@lru_cache(maxsize=None)
+def _pairs(M: int):
+    p = list(itertools.combinations(range(M), 2))
+    if not p:
+        return np.zeros(0, np.int32), np.zeros(0, np.int32)
+    i, j = zip(*p)
+    return np.array(i, np.int32), np.array(j, np.int32)
+
+
+def _segment_ok(G, thr):
+    """(C, Z): some segment between two columns lies <= thr on every row of the zone."""
+    M = G.shape[-1]
+    pi, pj = _pairs(M)
+    if pi.size == 0:
+        return jnp.zeros(G.shape[:2], bool)
+    c = G[..., pj]                      # value at t = 0 (column j)
+    d = G[..., pi] - c                  # slope towards column i
+    safe = jnp.where(d != 0, d, 1.0)
+    ratio = (thr - c) / safe
+    big = jnp.asarray(jnp.inf, G.dtype)
+    hi = jnp.minimum(1.0, jnp.min(jnp.where(d > 0, ratio, big), axis=2))
+    lo = jnp.maximum(0.0, jnp.max(jnp.where(d < 0, ratio, -big), axis=2))
+    t = jnp.clip(0.5 * (lo + hi), 0.0, 1.0)
+    # verify the candidate point itself: the certificate is this value, not the interval
+    val = jnp.max(c + t[:, :, None, :] * d, axis=2)
+    return jnp.any((lo <= hi) & (val <= thr), axis=-1)
+
+
+def lp_decide(G, band):
+    """(passes, decided), each (C,), of Algorithm 2's LP from G (C, Z, R, M)."""
+    thr_pass = LP_THRESHOLD - band
+    thr_fail = LP_THRESHOLD + band
+    col_ok = jnp.any(G.max(axis=2) <= thr_pass, axis=-1)
+    zone_ok = col_ok | _segment_ok(G, thr_pass)
+    row_fail = jnp.any(G.min(axis=-1) > thr_fail, axis=-1)
+    passes = jnp.all(zone_ok, axis=-1)
+    fails = jnp.any(row_fail, axis=-1)
+    return passes, passes | fails
+
+
+def decide(test: str, A, e, Wc, band):
+    """Certified decisions for candidates Wc (C, M, K) of one finger with zones A (Z, R, K), e (Z, R)."""
+    G = candidate_values(A, e, Wc)
+    if test == "primitive":
+        return primitive_decide(G, band)
+    if test == "lp":
+        return lp_decide(G, band)
+    raise ValueError(f"unknown test {test!r}")
+
+
+# ----------------------------------------------------------------------------- host, float64
+
+def lp_value(G: np.ndarray) -> float:
+    """Optimal z of Algorithm 2 (with z >= 0) for one zone, G (R, M), by HiGHS."""
+    from scipy.optimize import linprog
+
+    R, M = G.shape
+    c = np.zeros(M + 1)
+    c[-1] = 1.0
+    A_ub = np.hstack([G, -np.ones((R, 1))])
+    A_eq = np.zeros((1, M + 1))
+    A_eq[0, :M] = 1.0
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(R), A_eq=A_eq, b_eq=[1.0],
+                  bounds=[(0, None)] * (M + 1), method="highs")
+    if res.status != 0:
+        raise RuntimeError(f"HiGHS failed on an inclusion LP: {res.message}")
+    return float(res.x[-1])
+
+
+def decide_host(test: str, A: np.ndarray, e: np.ndarray, W: np.ndarray, count: int) -> tuple[bool, int]:
+    """Exact float64 decision of one vertex W (M, K) against one finger's zones A (Z, R, K), e (Z, R).
+
+    Returns (passes, number of LP solves).  ``count`` is the number of real zones.
+    """
+    solves = 0
+    for z in range(count):
+        rows = e[z] > -1e29
+        G = A[z][rows] @ W.T + e[z][rows][:, None]
+        if test == "primitive":
+            if not np.any(G.max(axis=0) <= 0.0):
+                return False, solves
+            continue
+        if np.any(G.max(axis=0) <= LP_THRESHOLD):
+            continue
+        if np.any(G.min(axis=1) > LP_THRESHOLD):
+            return False, solves
+        if _segment_ok_host(G, LP_THRESHOLD):
+            continue
+        solves += 1
+        if lp_value(G) > LP_THRESHOLD:
+            return False, solves
+    return True, solves
+
+
+def _segment_ok_host(G: np.ndarray, thr: float) -> bool:
+    """Float64 twin of ``_segment_ok`` for one zone G (R, M)."""
+    pi, pj = _pairs(G.shape[1])
+    if pi.size == 0:
+        return False
+    c = G[:, pj]
+    d = G[:, pi] - c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (thr - c) / np.where(d != 0, d, 1.0)
+    hi = np.minimum(1.0, np.where(d > 0, ratio, np.inf).min(axis=0))
+    lo = np.maximum(0.0, np.where(d < 0, ratio, -np.inf).max(axis=0))
+    t = np.clip(0.5 * (lo + hi), 0.0, 1.0)
+    val = (c + t * d).max(axis=0)
+    return bool(np.any((lo <= hi) & (val <= thr)))
