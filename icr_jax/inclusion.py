@@ -4,6 +4,8 @@ For candidate s and zone z of its finger, G = A_z W_s^T + e_z (R x M: rows are t
 zone's facets, columns the vertex's primitive wrenches).
 
 * Primitive test (paper Alg. 3): s passes zone z iff some column has max_r G[r, m] <= 0.
+* Roa-Suarez test (paper Sec. III-A, ``"roa"``): one search region per finger, the
+  intersection of all its zones; s passes iff one primitive wrench lies strictly inside it.
 * LP test (paper Alg. 2): s passes zone z iff the value of the matrix game
   min_{alpha in simplex} max_r (G alpha)_r is <= LP_THRESHOLD (1e-9).
 
@@ -27,7 +29,7 @@ __all__ = ["LP_THRESHOLD", "candidate_values", "primitive_decide", "lp_decide", 
            "decide_host", "band_for"]
 
 LP_THRESHOLD = 1e-9
-TESTS = ("primitive", "lp")
+TESTS = ("primitive", "lp", "roa")
 
 
 def band_for(dtype, scale: float) -> float:
@@ -92,6 +94,14 @@ def lp_decide(G, band):
     return passes, passes | fails
 
 
+def roa_decide(G, band):
+    """(passes, decided), each (C,): some column is < 0 on every row of every zone (strictly)."""
+    colmax = G.max(axis=(1, 2))
+    sure = jnp.any(colmax < -band, axis=-1)
+    possible = jnp.any(colmax < band, axis=-1)
+    return sure, sure | ~possible
+
+
 def decide(test: str, A, e, Wc, band):
     """Certified decisions for candidates Wc (C, M, K) of one finger with zones A (Z, R, K), e (Z, R)."""
     G = candidate_values(A, e, Wc)
@@ -99,6 +109,8 @@ def decide(test: str, A, e, Wc, band):
         return primitive_decide(G, band)
     if test == "lp":
         return lp_decide(G, band)
+    if test == "roa":
+        return roa_decide(G, band)
     raise ValueError(f"unknown test {test!r}")
 
 
@@ -127,6 +139,11 @@ def decide_host(test: str, A: np.ndarray, e: np.ndarray, W: np.ndarray, count: i
     Returns (passes, number of LP solves).  ``count`` is the number of real zones.
     """
     solves = 0
+    if test == "roa":
+        rows = e[:count] > -1e29
+        G = np.einsum("zrk,mk->zrm", A[:count], W) + e[:count][..., None]
+        G = np.where(rows[..., None], G, -np.inf)
+        return bool(np.any(G.max(axis=(0, 1)) < 0.0)), 0
     for z in range(count):
         rows = e[z] > -1e29
         G = A[z][rows] @ W.T + e[z][rows][:, None]
