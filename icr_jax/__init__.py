@@ -3,6 +3,7 @@
 Pipeline (one module per stage): mesh -> wrenches -> gws, zones (host, Qhull) ->
 inclusion (jit) -> growth (jit) -> icr (results).  See DESIGN.md and README.md.
 """
+from .batch import BatchResult, compute_icr_batch, random_grasps
 from .contact import Frictional, Frictionless, SoftFinger
 from .errors import (CapacityError, HullError, ICRError, InvalidContactError, InvalidGraspError,
                      InvalidMeshError, InvalidOptionError, InvalidTaskError, NotForceClosureError,
@@ -10,7 +11,9 @@ from .errors import (CapacityError, HullError, ICRError, InvalidContactError, In
 from .gws import GraspWrenchSpace, grasp_wrench_space
 from .icr import compute_icr
 from .mesh import GraspObject, from_arrays, from_trimesh, load_object
+from .planar import ellipse, planar_object
 from .result import ICRResult, Status
+from .task import minkowski_tws, ows_tws
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS
 from .wrenches import primitive_wrenches
 
@@ -19,9 +22,10 @@ __version__ = "0.1.0"
 __all__ = [
     "load_object", "from_trimesh", "from_arrays", "GraspObject",
     "Frictionless", "Frictional", "SoftFinger", "primitive_wrenches",
-    "SphereTWS", "InsphereTWS", "DiscreteTWS",
+    "SphereTWS", "InsphereTWS", "DiscreteTWS", "ows_tws", "minkowski_tws",
+    "planar_object", "ellipse",
     "grasp_wrench_space", "GraspWrenchSpace",
-    "compute_icr", "ICRResult", "Status",
+    "compute_icr", "ICRResult", "Status", "compute_icr_batch", "BatchResult", "random_grasps",
     "ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError", "InvalidTaskError",
     "InvalidOptionError", "NotForceClosureError", "TWSNotContainedError", "HullError", "CapacityError",
 ]

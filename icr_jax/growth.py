@@ -1,20 +1,24 @@
 """Stage 5: region growth (jit).
 
-``grow_connected`` is the paper's breadth-first growth (Alg. 1) as a masked, fixed-shape
-queue: per finger a queue of vertex ids with static capacity Q; each step tests the next
-``chunk`` queued vertices of every finger at once, marks the passing ones as members and
-enqueues their not-yet-seen neighbours.  Only the frontier is ever tested, so the work
-is proportional to the regions and their boundary, not to the mesh.  A queue that would
-overflow sets ``overflow`` and stops; the caller re-allocates (jax-md style) and reruns.
+``grow_many`` is the paper's breadth-first growth (Alg. 1) for many *finger problems* (one
+finger of one grasp: a seed and its zones) as a masked, fixed-shape computation.  Each of
+``lanes`` persistent lanes holds one problem's queue (static capacity Q); a step tests the
+next ``chunk`` queued vertices of every lane at once, marks the passing ones as members and
+enqueues their not-yet-seen neighbours; a lane whose queue runs dry takes the next problem
+from the pool.  Only the frontier is ever tested, so the work is proportional to the regions
+and their boundary, not to the mesh, and uneven regions do not leave lanes idle (a plain
+``vmap`` of a while-loop runs every grasp for as many steps as the slowest).  A queue that
+would overflow sets that problem's ``overflow`` flag; the caller re-allocates a larger Q and
+reruns (jax-md style), so results are never silently truncated.
 
-``decide_all`` tests every vertex against every finger (chunked over the vertex axis so
-memory stays bounded); ``connected_component`` then gives the seed's component.  This is
-the dense strategy (for ``explore="all"`` and for accelerators).
+``decide_all`` tests every vertex against every finger (problems in sequence, vertices in
+chunks, so memory stays bounded); ``connected_component`` then gives the seed's component.
+This is the dense strategy (for ``explore="all"``, and a cross-check of the frontier one).
 
-Undecided vertices (see inclusion.py) are treated optimistically as passing while
-growing, so one run discovers every vertex whose decision can matter; the caller decides
-those on the host and reruns with ``overrides`` (0 unknown, 1 pass, 2 fail), which gives
-the exact regions in at most two runs.
+Undecided vertices (see inclusion.py) are treated optimistically as passing while growing,
+so one run discovers every vertex whose decision can matter; the caller decides those on the
+host and reruns with ``overrides`` (0 unknown, 1 pass, 2 fail).  The rerun explores a subset
+of the first run's vertices, all decided, so two runs always give the exact regions.
 """
 from __future__ import annotations
 
@@ -27,7 +31,7 @@ from jax import lax
 
 from .inclusion import decide
 
-__all__ = ["Growth", "grow_connected", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
+__all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
 
 UNKNOWN, PASS, FAIL = 0, 1, 2
 
@@ -37,7 +41,7 @@ class Growth(NamedTuple):
 
     member: (N, S) bool region masks (optimistic where ``undecided``).
     undecided: (N, S) bool vertices the device could not certify (and no override covered).
-    overflow: () bool, a queue ran out of capacity: results are incomplete, re-allocate.
+    overflow: (N,) bool, a queue ran out of capacity: that problem is incomplete, re-allocate.
     steps: () int32 loop iterations.
     """
 
@@ -47,97 +51,156 @@ class Growth(NamedTuple):
     steps: jax.Array
 
 
-def _finger_init(seed, nbr, S, Q, C):
-    queue = jnp.full((Q + C,), S, jnp.int32)
-    enq = jnp.zeros((S + 1,), bool).at[S].set(True).at[seed].set(True)
-    member = jnp.zeros((S + 1,), bool).at[seed].set(True)
-    und = jnp.zeros((S + 1,), bool)
-    state = (queue, jnp.int32(0), jnp.int32(0), enq, member, und, jnp.bool_(False))
-    return _enqueue(state, nbr[seed], jnp.ones(nbr.shape[1], bool), S, Q, C)
+def _lane_enqueue(queue, tail, stamp, overflow, f1, cand, mask, S, Q, C):
+    """Append the not-yet-seen ids of ``cand`` where ``mask`` to one lane's queue.
 
-
-def _enqueue(state, cand, mask, S, Q, C):
-    queue, head, tail, enq, member, und, overflow = state
+    ``stamp[s] == f1`` marks s as seen by the lane's current problem (f1 = problem id + 1),
+    so a lane needs no clearing when it moves on to the next problem.
+    """
     cand = jnp.sort(jnp.where(mask, cand, S))
     first = cand != jnp.concatenate([jnp.full((1,), -1, cand.dtype), cand[:-1]])
-    new = first & ~enq[cand]
+    new = first & (cand < S) & (stamp[cand] != f1)
     pos = tail + jnp.cumsum(new, dtype=jnp.int32) - 1
     fits = new & (pos < Q)
     overflow = overflow | jnp.any(new & (pos >= Q))
     queue = queue.at[jnp.where(fits, pos, Q + C)].set(cand, mode="drop")
-    enq = enq.at[jnp.where(new, cand, S)].set(True)
+    stamp = stamp.at[jnp.where(new, cand, S)].set(f1)
     tail = jnp.minimum(tail + jnp.sum(new, dtype=jnp.int32), Q)
-    return (queue, head, tail, enq, member, und, overflow)
+    return queue, tail, stamp, overflow
 
 
-def _finger_step(state, A, e, ov, band, W, nbr, test, S, Q, C):
-    queue, head, tail, enq, member, und, overflow = state
-    ids = lax.dynamic_slice(queue, (head,), (C,))
-    valid = head + jnp.arange(C, dtype=jnp.int32) < tail
-    ids = jnp.where(valid, ids, S)
-    passes, decided = decide(test, A, e, W[ids], band)
-    o = ov[ids]
-    unsure = valid & ~decided & (o == UNKNOWN)
-    ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, passes | ~decided)) & valid
-    member = member.at[ids].set(member[ids] | ok)
-    und = und.at[ids].set(und[ids] | unsure)
-    head = jnp.minimum(head + C, tail)
-    state = (queue, head, tail, enq, member, und, overflow)
-    D = nbr.shape[1]
-    return _enqueue(state, nbr[ids].reshape(-1), jnp.repeat(ok, D), S, Q, C)
+def _lane_load(queue, tail, stamp, overflow, f, seed, nbr, S, Q, C):
+    """Start problem ``f`` (seed ``seed``) in a lane: empty queue, the seed's neighbours enqueued."""
+    f1 = f + 1
+    stamp = stamp.at[seed].set(f1)
+    return _lane_enqueue(queue, jnp.int32(0), stamp, jnp.bool_(False), f1, nbr[seed],
+                         jnp.ones(nbr.shape[1], bool), S, Q, C)
 
 
-@partial(jax.jit, static_argnames=("test", "queue_capacity", "chunk"))
-def grow_connected(W, nbr, seeds, A, e, overrides, band, *, test, queue_capacity, chunk=16) -> Growth:
-    """Breadth-first growth of every finger's region from its seed.
+@partial(jax.jit, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
+def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capacity, chunk=8) -> Growth:
+    """Breadth-first growth of F independent finger problems, on ``lanes`` persistent lanes.
+
+    A finger problem is one finger of one grasp: its seed and its zones.  Each lane grows one
+    problem at a time, ``chunk`` queued vertices per step; a lane whose queue runs dry takes
+    the next problem from the pool, so lanes stay busy however uneven the regions are.
 
     Args:
-      W: (S+1, M, K) primitive wrenches of every vertex plus one sentinel row.
+      W: (S+1, M, K) primitive wrenches plus one sentinel row.
       nbr: (S+1, D) int32 neighbour table padded with the sentinel S (row S all sentinel).
-      seeds: (N,) int32 grasp vertex ids.
-      A: (N, Z, R, K), e: (N, Z, R) padded search zones (zones.py).
-      overrides: (N, S+1) int8 host decisions (UNKNOWN / PASS / FAIL).
-      band: () decision margin (inclusion.band_for).
-      test: "primitive" or "lp".  queue_capacity: Q.  chunk: vertices tested per finger per step.
+      seeds: (F,) int32 seed vertex of each problem.
+      A: (F, Z, R, K), e: (F, Z, R) padded zones of each problem's finger (zones.py).
+      overrides: (F, S+1) int8 host decisions (UNKNOWN / PASS / FAIL).
+      band: (F,) decision margins (inclusion.band_for).
+      test: "primitive", "lp" or "roa".  lanes: L.  queue_capacity: Q.  chunk: C.
+    Returns:
+      Growth with member/undecided (F, S) and overflow (F,).
     """
     S = W.shape[0] - 1
-    Q, C = int(queue_capacity), int(chunk)
-    init = jax.vmap(lambda s: _finger_init(s, nbr, S, Q, C))(seeds)
-    step = jax.vmap(lambda st, a, ee, o: _finger_step(st, a, ee, o, band, W, nbr, test, S, Q, C))
+    F = seeds.shape[0]
+    L, Q, C = int(lanes), int(queue_capacity), int(chunk)
+    D = nbr.shape[1]
+    lane_f = jnp.arange(L, dtype=jnp.int32)
+    active = lane_f < F
+    lane_f = jnp.where(active, lane_f, F)             # F is the idle / dump row
+    seeds_p = jnp.concatenate([seeds, jnp.full((1,), S, jnp.int32)])
+    queue = jnp.full((L, Q + C), S, jnp.int32)
+    stamp = jnp.zeros((L, S + 1), jnp.int32)
+    load = jax.vmap(lambda q, st, f, sd: _lane_load(q, jnp.int32(0), st, jnp.bool_(False), f, sd, nbr, S, Q, C))
+    queue, tail, stamp, ovf = load(queue, stamp, lane_f, seeds_p[lane_f])
+    head = jnp.zeros((L,), jnp.int32)
+    tail = jnp.where(active, tail, 0)
+    member = jnp.zeros((F + 1, S + 1), bool).at[lane_f, seeds_p[lane_f]].set(True)
+    und = jnp.zeros((F + 1, S + 1), bool)
+    overflow = jnp.zeros((F + 1,), bool)
+    Ap = jnp.concatenate([A, jnp.zeros((1,) + A.shape[1:], A.dtype)])
+    ep = jnp.concatenate([e, jnp.zeros((1,) + e.shape[1:], e.dtype)])
+    bp = jnp.concatenate([band, jnp.zeros((1,), band.dtype)])
+    ovp = jnp.concatenate([overrides, jnp.zeros((1, S + 1), overrides.dtype)])
 
-    def cond(carry):
-        st, _ = carry
-        _, head, tail, *_, overflow = st
-        return jnp.any(head < tail) & ~jnp.any(overflow)
+    def test_lane(q, h, t, f):
+        ids = lax.dynamic_slice(q, (h,), (C,))
+        valid = h + jnp.arange(C, dtype=jnp.int32) < t
+        ids = jnp.where(valid, ids, S)
+        passes, decided = decide(test, Ap[f], ep[f], W[ids], bp[f])
+        o = ovp[f, ids]
+        unsure = valid & ~decided & (o == UNKNOWN)
+        # undecided vertices grow optimistically; the caller re-decides and reruns (module doc)
+        ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, passes | ~decided)) & valid
+        return ids, ok, unsure
 
-    def body(carry):
-        st, k = carry
-        return step(st, A, e, overrides), k + 1
+    def grow_lane(q, t, st, ov, f, ids, ok):
+        return _lane_enqueue(q, t, st, ov, f + 1, nbr[ids].reshape(-1), jnp.repeat(ok, D), S, Q, C)
 
-    st, steps = lax.while_loop(cond, body, (init, jnp.int32(0)))
-    _, _, _, _, member, und, overflow = st
-    return Growth(member[:, :S], und[:, :S], jnp.any(overflow), steps)
+    def cond(c):
+        return jnp.any(c[0] < F)
+
+    def body(c):
+        lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps = c
+        ids, ok, unsure = jax.vmap(test_lane)(queue, head, tail, lane_f)
+        rows = lane_f[:, None]
+        member = member.at[rows, ids].set(member[rows, ids] | ok)
+        und = und.at[rows, ids].set(und[rows, ids] | unsure)
+        head = jnp.minimum(head + C, tail)
+        queue, tail, stamp, ovf = jax.vmap(grow_lane)(queue, tail, stamp, ovf, lane_f, ids, ok)
+        overflow = overflow.at[lane_f].set(overflow[lane_f] | ovf)
+        # lanes whose problem is finished (or overflowed) take the next one from the pool
+        done = (lane_f < F) & ((head >= tail) | ovf)
+        rank = jnp.cumsum(done, dtype=jnp.int32) - 1
+        new_f = jnp.where(done, jnp.where(nxt + rank < F, nxt + rank, F), lane_f)
+        nxt = nxt + jnp.sum(done, dtype=jnp.int32)
+        nq, nt, nst, novf = load(queue, stamp, new_f, seeds_p[new_f])
+        sel = done[:, None]
+        queue = jnp.where(sel, nq, queue)
+        stamp = jnp.where(sel, nst, stamp)
+        tail = jnp.where(done, jnp.where(new_f < F, nt, 0), tail)
+        head = jnp.where(done, 0, head)
+        ovf = jnp.where(done, novf, ovf)
+        member = member.at[new_f, seeds_p[new_f]].set(True)
+        lane_f = new_f
+        return lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps + 1
+
+    init = (lane_f, queue, head, tail, stamp, ovf, member, und, overflow,
+            jnp.int32(min(L, F)), jnp.int32(0))
+    out = lax.while_loop(cond, body, init)
+    member, und, overflow, steps = out[6], out[7], out[8], out[10]
+    return Growth(member[:F, :S], und[:F, :S], overflow[:F], steps)
+
+
+def grow_connected(W, nbr, seeds, A, e, overrides, band, *, test, queue_capacity, chunk=8) -> Growth:
+    """One grasp: ``grow_many`` with one lane per finger.  Shapes as grow_many with F = N."""
+    N = seeds.shape[0]
+    band = jnp.broadcast_to(jnp.asarray(band, A.dtype), (N,))
+    return grow_many(W, nbr, seeds, A, e, overrides, band, test=test, lanes=N,
+                     queue_capacity=queue_capacity, chunk=chunk)
 
 
 @partial(jax.jit, static_argnames=("test", "chunk"))
-def decide_all(W, A, e, overrides, band, *, test, chunk=256):
-    """Certified decisions of every vertex for every finger.
+def decide_all(W, A, e, overrides, band, *, test, chunk=64):
+    """Certified decisions of every vertex for F finger problems (the dense strategy).
 
-    Args: as ``grow_connected`` (W may have the sentinel row or not).
+    Problems run one after another and vertices in chunks, so the (chunk, M, Z, R) values of
+    one step stay cache-sized whatever S and F are.
+
+    Args:
+      W: (S', M, K) wrenches (with or without the sentinel row); A (F, Z, R, K), e (F, Z, R);
+      overrides (F, S'') int8 with S'' >= S'; band () or (F,).
     Returns:
-      passes (N, S'), undecided (N, S') with S' = W.shape[0]; overrides applied.
+      passes (F, S'), undecided (F, S'); overrides applied.
     """
     S = W.shape[0]
+    F = A.shape[0]
+    band = jnp.broadcast_to(jnp.asarray(band, A.dtype), (F,))
     n_chunks = -(-S // chunk)
     Wp = jnp.concatenate([W, jnp.zeros((n_chunks * chunk - S,) + W.shape[1:], W.dtype)], axis=0)
     Wc = Wp.reshape((n_chunks, chunk) + W.shape[1:])
 
-    def one(wc):
-        return jax.vmap(lambda a, ee: decide(test, a, ee, wc, band))(A, e)
+    def problem(args):
+        a, ee, b = args
+        passes, decided = lax.map(lambda wc: decide(test, a, ee, wc, b), Wc)
+        return passes.reshape(-1)[:S], decided.reshape(-1)[:S]
 
-    passes, decided = lax.map(one, Wc)                      # (n_chunks, N, chunk)
-    passes = jnp.moveaxis(passes, 1, 0).reshape(A.shape[0], -1)[:, :S]
-    decided = jnp.moveaxis(decided, 1, 0).reshape(A.shape[0], -1)[:, :S]
+    passes, decided = lax.map(problem, (A, e, band))
     o = overrides[:, :S]
     ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, passes))
     return ok, ~decided & (o == UNKNOWN)

@@ -139,9 +139,19 @@ def raise_for(prep: PreparedGrasp):
 
 # ----------------------------------------------------------------------------- device data
 
-def float_dtype():
-    """The JAX default float type: float64 under jax_enable_x64, else float32 (never changed by us)."""
-    return jnp.zeros(()).dtype if jnp.zeros((), dtype=float).dtype == jnp.float64 else jnp.dtype(jnp.float32)
+def float_dtype(dtype=None):
+    """The device dtype: float32 unless ``dtype="float64"`` is asked for (that needs jax_enable_x64).
+
+    Decisions do not depend on it: values within the rounding band of 0 are re-decided on the
+    host in float64, so float32 (twice the SIMD width on a CPU) is the default.
+    """
+    if dtype is None or jnp.dtype(dtype) == jnp.float32:
+        return jnp.dtype(jnp.float32)
+    if jnp.dtype(dtype) == jnp.float64:
+        if not jax.config.jax_enable_x64:
+            raise InvalidOptionError('dtype="float64" needs jax.config.update("jax_enable_x64", True)')
+        return jnp.dtype(jnp.float64)
+    raise InvalidOptionError(f"dtype must be float32 or float64, got {dtype!r}")
 
 
 def device_tables(obj: GraspObject, contact: ContactModel, dtype):
@@ -182,7 +192,7 @@ def _grow(test, explore, strategy, Wd, nbd, seeds, A, e, overrides, band, S, que
         while True:
             g = _growth.grow_connected(Wd, nbd, seeds, A, e, overrides, band, test=test,
                                        queue_capacity=Q, chunk=chunk)
-            if not bool(g.overflow):
+            if not bool(np.any(g.overflow)):
                 return np.asarray(g.member), np.asarray(g.undecided)
             Q = min(4 * Q, S)  # the queue never holds more than S ids, so this terminates
     ok, und = _growth.decide_all(Wd, A, e, overrides, band, test=test)
@@ -200,7 +210,7 @@ def _finish(test, explore, strategy, ok, nbd, seeds):
     return np.asarray(_growth.connected_component(jnp.asarray(ok), nbd, seeds))
 
 
-def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dtype, chunk=16,
+def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dtype, chunk=8,
                  queue_capacity=None):
     """Device pass(es) plus host re-decisions for one prepared OK grasp.
 
@@ -280,7 +290,7 @@ def make_result(obj, prep, masks, conds, timing, n_host=0, n_lp=0) -> ICRResult:
 
 def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
                 tws: Optional[TaskWrenchSpace] = None, test: str = "primitive", explore: str = "connected",
-                strategy: str = "auto", throw: bool = True, chunk: int = 16) -> ICRResult:
+                strategy: str = "auto", throw: bool = True, chunk: int = 8, dtype=None) -> ICRResult:
     """Independent contact regions of one grasp.
 
     Args:
@@ -296,6 +306,7 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
       throw: raise an ICRError when the grasp is not force closure, its hull fails or the TWS
         is not contained; with ``throw=False`` a result with that ``status`` and empty regions.
       chunk: vertices per finger tested per growth step.
+      dtype: device dtype, float32 (default) or float64; the regions are the same either way.
     Returns:
       ICRResult.
     """
@@ -306,7 +317,7 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
     g = check_grasp(obj, grasp)
     if strategy == "auto":
         strategy = "frontier" if explore == "connected" else "dense"
-    dtype = float_dtype()
+    dtype = float_dtype(dtype)
     W64 = wrench_table(obj, contact)
     prep = prepare_grasp(W64, g, tws)
     conds = conditions(obj, contact, tws, test, explore, dtype, g)

@@ -24,8 +24,9 @@ from functools import lru_cache
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
-__all__ = ["LP_THRESHOLD", "candidate_values", "primitive_decide", "lp_decide", "decide",
+__all__ = ["LP_THRESHOLD", "candidate_values", "decide",
            "decide_host", "band_for"]
 
 LP_THRESHOLD = 1e-9
@@ -42,16 +43,13 @@ def band_for(dtype, scale: float) -> float:
 
 
 def candidate_values(A, e, Wc):
-    """G (C, Z, R, M) for one finger's zones A (Z, R, K), e (Z, R) and candidates Wc (C, M, K)."""
-    return jnp.einsum("zrk,cmk->czrm", A, Wc) + e[None, :, :, None]
+    """G (C, M, R) for one zone's facets A (R, K), e (R) and candidates Wc (C, M, K).
 
-
-def primitive_decide(G, band):
-    """(passes, decided), each (C,), from G (C, Z, R, M); ties (G = 0) pass."""
-    colmax = G.max(axis=2)
-    sure = jnp.all(jnp.any(colmax <= -band, axis=-1), axis=-1)
-    possible = jnp.all(jnp.any(colmax <= band, axis=-1), axis=-1)
-    return sure, sure | ~possible
+    Zones are processed one at a time (``decide`` maps over them) so that G stays
+    cache-sized; the facet axis R is last so its reductions are contiguous (both measured
+    2-3x faster on the CPU than one (C, Z, R, M) array).
+    """
+    return jnp.einsum("rk,cmk->cmr", A, Wc) + e
 
 
 @lru_cache(maxsize=None)
@@ -64,54 +62,58 @@ def _pairs(M: int):
 
 
 def _segment_ok(G, thr):
-    """(C, Z): some segment between two columns lies <= thr on every row of the zone."""
-    M = G.shape[-1]
+    """(C,): some segment between two columns lies <= thr on every row (G (C, M, R))."""
+    M = G.shape[1]
     pi, pj = _pairs(M)
     if pi.size == 0:
-        return jnp.zeros(G.shape[:2], bool)
-    c = G[..., pj]                      # value at t = 0 (column j)
-    d = G[..., pi] - c                  # slope towards column i
+        return jnp.zeros(G.shape[:1], bool)
+    c = G[:, pj]                        # (C, P, R) value at t = 0 (column j)
+    d = G[:, pi] - c                    # slope towards column i
     safe = jnp.where(d != 0, d, 1.0)
     ratio = (thr - c) / safe
     big = jnp.asarray(jnp.inf, G.dtype)
-    hi = jnp.minimum(1.0, jnp.min(jnp.where(d > 0, ratio, big), axis=2))
-    lo = jnp.maximum(0.0, jnp.max(jnp.where(d < 0, ratio, -big), axis=2))
+    hi = jnp.minimum(1.0, jnp.min(jnp.where(d > 0, ratio, big), axis=-1))
+    lo = jnp.maximum(0.0, jnp.max(jnp.where(d < 0, ratio, -big), axis=-1))
     t = jnp.clip(0.5 * (lo + hi), 0.0, 1.0)
-    # verify the candidate point itself: the certificate is this value, not the interval
-    val = jnp.max(c + t[:, :, None, :] * d, axis=2)
-    return jnp.any((lo <= hi) & (val <= thr), axis=-1)
+    # verify the point itself: the certificate is this value, not the interval arithmetic
+    val = jnp.max(c + t[..., None] * d, axis=-1)
+    return jnp.any((lo <= hi) & (val <= thr), axis=1)
 
 
-def lp_decide(G, band):
-    """(passes, decided), each (C,), of Algorithm 2's LP from G (C, Z, R, M)."""
-    thr_pass = LP_THRESHOLD - band
-    thr_fail = LP_THRESHOLD + band
-    col_ok = jnp.any(G.max(axis=2) <= thr_pass, axis=-1)
-    zone_ok = col_ok | _segment_ok(G, thr_pass)
-    row_fail = jnp.any(G.min(axis=-1) > thr_fail, axis=-1)
-    passes = jnp.all(zone_ok, axis=-1)
-    fails = jnp.any(row_fail, axis=-1)
-    return passes, passes | fails
-
-
-def roa_decide(G, band):
-    """(passes, decided), each (C,): some column is < 0 on every row of every zone (strictly)."""
-    colmax = G.max(axis=(1, 2))
-    sure = jnp.any(colmax < -band, axis=-1)
-    possible = jnp.any(colmax < band, axis=-1)
-    return sure, sure | ~possible
+def _zone_flags(test, G, band):
+    """Per-zone certificates from G (C, M, R): two (C,) flags (or colmax (C, M) for roa)."""
+    if test == "primitive":
+        colmax = G.max(axis=-1)
+        return jnp.any(colmax <= -band, axis=1), jnp.any(colmax <= band, axis=1)
+    if test == "lp":
+        thr_pass, thr_fail = LP_THRESHOLD - band, LP_THRESHOLD + band
+        ok = jnp.any(G.max(axis=-1) <= thr_pass, axis=1) | _segment_ok(G, thr_pass)
+        return ok, jnp.any(G.min(axis=1) > thr_fail, axis=-1)
+    if test == "roa":
+        return G.max(axis=-1), None
+    raise ValueError(f"unknown test {test!r}")
 
 
 def decide(test: str, A, e, Wc, band):
-    """Certified decisions for candidates Wc (C, M, K) of one finger with zones A (Z, R, K), e (Z, R)."""
-    G = candidate_values(A, e, Wc)
-    if test == "primitive":
-        return primitive_decide(G, band)
+    """Certified decisions for candidates Wc (C, M, K) of one finger with zones A (Z, R, K), e (Z, R).
+
+    Returns (passes, decided), each (C,) bool: ``passes`` is certain where ``decided``.
+    Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
+    """
+    def one(args):
+        a, ee = args
+        return _zone_flags(test, candidate_values(a, ee, Wc), band)
+
+    f1, f2 = lax.map(one, (A, e))                              # (Z, C[, M])
+    if test == "primitive":   # ties (G = 0) pass
+        sure = jnp.all(f1, axis=0)
+        return sure, sure | ~jnp.all(f2, axis=0)
     if test == "lp":
-        return lp_decide(G, band)
-    if test == "roa":
-        return roa_decide(G, band)
-    raise ValueError(f"unknown test {test!r}")
+        passes = jnp.all(f1, axis=0)
+        return passes, passes | jnp.any(f2, axis=0)
+    colmax = f1.max(axis=0)                                    # roa: one intersected region
+    sure = jnp.any(colmax < -band, axis=-1)
+    return sure, sure | ~jnp.any(colmax < band, axis=-1)
 
 
 # ----------------------------------------------------------------------------- host, float64

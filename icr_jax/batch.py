@@ -1,0 +1,333 @@
+"""The batch / sweep layer: many grasps of one object under one contact model and task.
+
+Host: Qhull, eps and zones of every grasp in a thread pool (scipy's Qhull releases the
+GIL).  Grasps are bucketed by their zone capacity (facets per zone, rounded up) so that
+one large hull does not inflate everyone's padding; each bucket runs through one jitted,
+vmapped kernel in fixed-size sub-batches (padded, so the kernel compiles once per bucket
+shape).  Every grasp gets a Status; nothing raises for a single bad grasp.
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import growth as _growth
+from .contact import ContactModel
+from .errors import ICRError, InvalidGraspError
+from .icr import (PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
+                  default_tws, device_tables, float_dtype, prepare_grasp, raise_for, resolve_on_host)
+from .mesh import GraspObject
+from .result import Status
+from .tws import TaskWrenchSpace
+from .wrenches import wrench_table
+from .zones import bucket
+
+__all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
+
+
+class BatchResult(NamedTuple):
+    """Results of a batch of B grasps with N fingers on an object with S vertices.
+
+    Attributes:
+      grasps: (B, N) int64 seeds.
+      status: (B,) int8 :class:`Status` codes.
+      masks: (B, N, S) bool region masks (all False where status != OK).
+      sizes: (B, N) int64 region sizes.
+      insphere_radius: (B,) GWS insphere radii (nan where no hull).
+      tws_radius: (B,) spherical TWS radii (nan for discrete TWS or no hull).
+      qhull_options: list of B option strings.
+      messages: list of B strings, why a status is not OK ("" if OK).
+      host_decisions: (B,) vertices re-decided on the host; lp_solves: (B,) HiGHS solves.
+      conditions: the parameters (JSON-ready).
+      timing_s: seconds in "hull" (wall, all threads), "kernel", "host", "total", and
+        "compile" (first-call kernel time of each new bucket shape, included in "kernel").
+    """
+
+    grasps: np.ndarray
+    status: np.ndarray
+    masks: np.ndarray
+    sizes: np.ndarray
+    insphere_radius: np.ndarray
+    tws_radius: np.ndarray
+    qhull_options: list
+    messages: list
+    host_decisions: np.ndarray
+    lp_solves: np.ndarray
+    conditions: dict
+    timing_s: dict
+
+    @property
+    def regions(self) -> list:
+        """B tuples of N sorted int64 arrays (empty arrays where status != OK)."""
+        return [tuple(np.flatnonzero(m).astype(np.int64) for m in g) for g in self.masks]
+
+    @property
+    def num_points(self) -> np.ndarray:
+        """(B,) total ICR points per grasp."""
+        return self.sizes.sum(axis=1)
+
+    def result(self, i: int, throw: bool = False):
+        """Raise the ICRError of grasp ``i`` if ``throw`` and its status is not OK; else its regions."""
+        if throw and self.status[i] != Status.OK:
+            raise ICRError(self.messages[i])
+        return tuple(np.flatnonzero(m).astype(np.int64) for m in self.masks[i])
+
+
+def _check_grasps(obj, grasps):
+    g = np.asarray(grasps)
+    if g.ndim != 2 or g.shape[0] == 0 or g.shape[1] == 0:
+        raise InvalidGraspError(f"grasps must have shape (B, N), got {g.shape}")
+    return g
+
+
+def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWrenchSpace,
+                  threads: Optional[int] = None) -> list:
+    """PreparedGrasp of every row of ``grasps`` (B, N), computed in a thread pool."""
+    W64 = wrench_table(obj, contact)
+    g = _check_grasps(obj, grasps)
+
+    def one(row):
+        try:
+            ids = check_grasp(obj, row)
+        except InvalidGraspError as exc:
+            return PreparedGrasp(np.asarray(row).astype(np.int64, copy=False) if np.asarray(row).dtype.kind in "iu"
+                                 else np.zeros(len(row), np.int64), Status.INVALID_GRASP, str(exc),
+                                 None, None, None, np.nan, 0.0)
+        return prepare_grasp(W64, ids, tws)
+
+    threads = threads or min(8, _cpu_count())
+    if threads == 1 or len(g) < 4:
+        return [one(r) for r in g]
+    with ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(one, g, chunksize=max(1, len(g) // (4 * threads))))
+
+
+def _cpu_count():
+    import os
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        return os.cpu_count() or 1
+
+
+def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
+                      tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
+                      explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
+                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 32, throw: bool = False,
+                      dtype=None) -> BatchResult:
+    """Independent contact regions of many grasps at once.
+
+    Args:
+      obj, contact, tws, test, explore, strategy: as :func:`icr_jax.compute_icr`.
+      grasps: (B, N) vertex ids, one grasp per row.
+      batch_size: grasps per kernel call (the vmapped axis); the last call is padded.
+      threads: host threads for Qhull (default: the CPUs available, at most 8).
+      chunk: vertices per finger tested per growth step.
+      lanes: finger problems grown side by side in the kernel (growth.grow_many).
+      throw: raise the first non-OK grasp's ICRError instead of reporting it.
+      dtype: device dtype (float32 default, or float64); the regions are the same either way.
+    Returns:
+      BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
+    """
+    t_start = time.perf_counter()
+    contact = default_contact() if contact is None else contact
+    tws = default_tws() if tws is None else tws
+    check_options(contact, tws, test, explore, strategy, obj)
+    if strategy == "auto":
+        strategy = "frontier" if explore == "connected" else "dense"
+    dtype = float_dtype(dtype)
+    t0 = time.perf_counter()
+    preps = prepare_batch(obj, grasps, contact, tws, threads)
+    t_hull = time.perf_counter() - t0
+    if throw:
+        for p in preps:
+            if p.status != Status.OK:
+                raise_for(p)
+    B = len(preps)
+    N = _check_grasps(obj, grasps).shape[1]
+    S = obj.num_points
+    masks = np.zeros((B, N, S), bool)
+    n_host = np.zeros(B, np.int64)
+    n_lp = np.zeros(B, np.int64)
+    Wd, nbd, wscale = device_tables(obj, contact, dtype)
+    W64 = wrench_table(obj, contact)
+
+    # bucket by (Z, R) capacity: one compiled kernel per bucket shape
+    groups: dict = {}
+    for i, p in enumerate(preps):
+        if p.status == Status.OK:
+            groups.setdefault(p.zones.capacity, []).append(i)
+    runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk)
+    for (Z, R), idx in sorted(groups.items()):
+        for s0 in range(0, len(idx), batch_size):
+            sub = idx[s0:s0 + batch_size]
+            ok, stats = runner.run([preps[i] for i in sub], batch_size, W64, wscale)
+            masks[sub] = ok
+            n_host[sub] += stats["host_decisions"]
+            n_lp[sub] += stats["lp_solves"]
+    t_kernel, t_host, t_compile = runner.t_kernel, runner.t_host, runner.t_compile
+
+    status = np.array([int(p.status) for p in preps], np.int8)
+    conds = conditions(obj, contact, tws, test, explore, dtype)
+    conds["num_grasps"] = B
+    timing = {"hull": t_hull, "kernel": t_kernel, "host": t_host, "compile": t_compile,
+              "total": time.perf_counter() - t_start}
+    return BatchResult(
+        grasps=np.stack([p.grasp for p in preps]) if B else np.zeros((0, N), np.int64),
+        status=status, masks=masks, sizes=masks.sum(axis=2).astype(np.int64),
+        insphere_radius=np.array([p.gws.insphere_radius if p.gws is not None else np.nan for p in preps]),
+        tws_radius=np.array([p.tws_radius for p in preps]),
+        qhull_options=[p.gws.qhull_options if p.gws is not None else "" for p in preps],
+        messages=[p.message for p in preps], host_decisions=n_host, lp_solves=n_lp,
+        conditions=conds, timing_s=timing)
+
+
+_seen_shapes: set = set()
+
+
+class _Runner:
+    """Runs sub-batches of prepared grasps through the kernels, re-deciding on the host."""
+
+    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk):
+        self.test, self.explore, self.strategy = test, explore, strategy
+        self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
+        self.lanes, self.chunk = lanes, chunk
+        self.Q = min(S, 2048)
+        self.t_kernel = self.t_host = self.t_compile = 0.0
+
+    def _kernel(self, seeds, A, e, overrides, band):
+        """(ok, undecided), each (F, S) numpy, for flattened finger problems."""
+        key = (self.test, self.explore, self.strategy) + A.shape + (self.Q, self.lanes, self.chunk)
+        t0 = time.perf_counter()
+        if self.explore == "connected" and self.strategy == "frontier":
+            while True:
+                g = _growth.grow_many(self.Wd, self.nbd, jnp.asarray(seeds), jnp.asarray(A, self.dtype),
+                                      jnp.asarray(e, self.dtype), jnp.asarray(overrides),
+                                      jnp.asarray(band, self.dtype), test=self.test, lanes=self.lanes,
+                                      queue_capacity=self.Q, chunk=self.chunk)
+                if not bool(np.any(g.overflow)):
+                    ok, und = np.array(g.member), np.array(g.undecided)
+                    break
+                self.Q = min(4 * self.Q, self.S)  # a queue never holds more than S ids
+                key = key[:-3] + (self.Q, self.lanes, self.chunk)
+        else:
+            ok, und = _growth.decide_all(self.Wd, jnp.asarray(A, self.dtype), jnp.asarray(e, self.dtype),
+                                         jnp.asarray(overrides), jnp.asarray(band, self.dtype),
+                                         test=self.test)
+            ok, und = np.array(ok)[:, :self.S], np.array(und)[:, :self.S]
+        dt = time.perf_counter() - t0
+        self.t_kernel += dt
+        if key not in _seen_shapes:
+            _seen_shapes.add(key)
+            self.t_compile += dt
+        return ok, und
+
+    def run(self, preps, batch_size, W64, wscale):
+        """Region masks (b, N, S) of up to ``batch_size`` prepared OK grasps, and per-grasp counts."""
+        b, N, S = len(preps), self.N, self.S
+        F = batch_size * N
+        # flatten to finger problems; padding problems have the sentinel seed S and finish at once
+        Z, R = preps[0].zones.capacity
+        K = preps[0].zones.A.shape[-1]
+        A = np.zeros((F, Z, R, K))
+        e = np.full((F, Z, R), -1e30)
+        seeds = np.full(F, S, np.int32)
+        band = np.zeros(F)
+        for j, p in enumerate(preps):
+            A[j * N:(j + 1) * N] = p.zones.A
+            e[j * N:(j + 1) * N] = p.zones.e
+            seeds[j * N:(j + 1) * N] = p.grasp
+            band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
+        overrides = np.zeros((F, S + 1), np.int8)
+        host = np.zeros(b, np.int64)
+        lp = np.zeros(b, np.int64)
+        for attempt in range(3):
+            ok, und = self._kernel(seeds, A, e, overrides, band)
+            und[b * N:] = False
+            if not und.any():
+                break
+            t0 = time.perf_counter()
+            for f in np.unique(np.nonzero(und)[0]):
+                j, n = divmod(int(f), N)
+                pairs = [(n, int(s)) for s in np.flatnonzero(und[f])]
+                decided, k = resolve_on_host(self.test, W64, preps[j].zones, pairs)
+                for _, s, passes in decided:
+                    overrides[f, s] = _growth.PASS if passes else _growth.FAIL
+                host[j] += len(decided)
+                lp[j] += k
+            self.t_host += time.perf_counter() - t0
+            if self.explore == "all" or self.strategy == "dense":
+                o = overrides[:, :S]
+                ok = np.where(o == _growth.PASS, True, np.where(o == _growth.FAIL, False, ok))
+                break
+        ok = ok[:b * N]
+        t0 = time.perf_counter()
+        if self.explore == "all":
+            ok[np.arange(b * N), seeds[:b * N]] = True
+        elif self.strategy == "dense":
+            ok = np.asarray(_growth.connected_component(jnp.asarray(ok), self.nbd, jnp.asarray(seeds[:b * N])))
+        self.t_kernel += time.perf_counter() - t0
+        return ok.reshape(b, N, S), {"host_decisions": host, "lp_solves": lp}
+
+
+def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fingers: int = 4,
+                  count: int = 1, seed: int = 0, min_radius: float = 1e-10, max_tries: Optional[int] = None,
+                  tws: Optional[TaskWrenchSpace] = None) -> np.ndarray:
+    """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
+
+    Deterministic for a seed (numpy's PCG64).  A candidate is kept when its GWS insphere
+    radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS is contained).
+
+    Args:
+      count: grasps wanted.  max_tries: candidates drawn at most (default 200 * count + 1000).
+    Returns:
+      (count, n_fingers) int64.
+    Raises:
+      ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
+    """
+    from .gws import grasp_wrench_space
+    from .errors import HullError
+    from .tws import epsilon
+
+    contact = default_contact() if contact is None else contact
+    S = obj.num_points
+    if not (isinstance(n_fingers, (int, np.integer)) and 1 <= n_fingers <= S):
+        raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")
+    if not (isinstance(count, (int, np.integer)) and count >= 0):
+        raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
+    W64 = wrench_table(obj, contact)
+    rng = np.random.default_rng(seed)
+    max_tries = max_tries if max_tries is not None else 200 * count + 1000
+    out, tries = [], 0
+    while len(out) < count:
+        n_draw = min(max(64, 4 * (count - len(out))), max_tries - tries)
+        if n_draw <= 0:
+            raise ICRError(f"found only {len(out)} of {count} force-closure grasps with {n_fingers} fingers "
+                           f"in {tries} random tries (min_radius {min_radius}); the contact model may be too weak "
+                           f"for this object (try more fingers or more friction)")
+        cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
+        tries += n_draw
+
+        def ok(c):
+            try:
+                gws = grasp_wrench_space(W64[c])
+            except HullError:
+                return False
+            if not gws.insphere_radius > min_radius:
+                return False
+            if tws is not None:
+                return bool(np.all(epsilon(tws, gws.A, gws.b) <= gws.b))
+            return True
+
+        with ThreadPoolExecutor(min(8, _cpu_count())) as pool:
+            keep = list(pool.map(ok, cands))
+        for c, k in zip(cands, keep):
+            if k and len(out) < count:
+                out.append(c)
+    return np.array(out, dtype=np.int64).reshape(count, n_fingers)

@@ -1,0 +1,479 @@
+"""The ``icr-jax`` command line.
+
+    icr-jax compute cup --json out/cup.json --png out/cup.png
+    icr-jax compute model.obj --grasp 12 345 678 910 --test lp --json out/r.json
+    icr-jax render out/r.json --model model.obj --png out/r.png
+
+Exit status: 0 on success; 1 when the computation cannot be done (missing or broken mesh,
+bad grasp, grasp not force closure, TWS not contained, unwritable output: any
+:class:`~icr_jax.errors.ICRError` or OSError), reported as one line
+``icr-jax: error: <message>`` on stderr; 2 for a usage error (unknown option, bad value).
+
+Extension points.  Subcommands live in :data:`COMMANDS`, filled by :func:`register_command`.
+A module that adds one (e.g. ``sweep`` or ``bench``) calls ``register_command`` at import
+time and is listed in :data:`EXTENSION_MODULES`, which ``main`` imports when it exists.  The
+option groups used by ``compute`` (:func:`add_model_arguments`, :func:`add_contact_arguments`,
+:func:`add_tws_arguments`, :func:`add_test_arguments`, :func:`add_output_arguments`) and their
+readers (:func:`load_model`, :func:`contact_from_args`, :func:`tws_from_args`) are public so
+that other subcommands take the same options with the same spelling.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import math
+import os
+import sys
+import textwrap
+import time
+from typing import Callable, NamedTuple, Optional, Sequence
+
+__all__ = ["main", "build_parser", "register_command", "COMMANDS", "EXTENSION_MODULES", "CLIError",
+           "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
+           "add_output_arguments", "load_model", "contact_from_args", "tws_from_args", "write_json",
+           "enable_x64_if"]
+
+PROG = "icr-jax"
+
+
+class CLIError(Exception):
+    """A failure to report as one line on stderr with exit status 1."""
+
+
+class Command(NamedTuple):
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+    description: str = ""
+
+
+#: name -> Command, in registration order (the order ``--help`` lists them).
+COMMANDS: dict = {}
+
+#: Modules that register further subcommands; imported by ``main`` if they exist.
+EXTENSION_MODULES = ("icr_jax.cli_sweep", "icr_jax.cli_bench")
+
+
+def register_command(name: str, help: str, configure: Callable[[argparse.ArgumentParser], None],
+                     run: Callable[[argparse.Namespace], int], description: str = "") -> None:
+    """Add (or replace) a subcommand.
+
+    Args:
+      name: the word after ``icr-jax``.
+      help: one line for ``icr-jax --help``.
+      configure: adds the subcommand's arguments to its ``ArgumentParser``.
+      run: does the work; returns the exit status (0).  It may raise ``ICRError``, ``OSError``
+        or :class:`CLIError` for a one-line error with exit status 1.
+      description: the longer text of ``icr-jax NAME --help`` (default: ``help``).
+    """
+    COMMANDS[name] = Command(name, help, configure, run, description or help)
+
+
+# ----------------------------------------------------------------------------- value types
+
+def _number(kind: str, lo: Optional[float] = None, hi: Optional[float] = None, lo_open: bool = False):
+    def parse(text: str):
+        try:
+            v = int(text) if kind == "int" else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind == 'int' else 'a number'}, "
+                                             f"got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}, got {text}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}, got {text}")
+        return v
+    parse.__name__ = kind  # argparse names the type in its messages
+    return parse
+
+
+def _vertex_id(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a vertex id is a whole number, got {text!r}") from None
+    return v  # range is checked against the mesh (an ICRError, exit 1)
+
+
+# ----------------------------------------------------------------------------- option groups
+
+MODEL_HELP = ("a Wavefront .obj mesh with inward per-vertex normals (other formats via trimesh), "
+              "or the word 'cup' for the bundled cup of the paper")
+
+
+def add_model_arguments(p: argparse.ArgumentParser, positional: bool = True) -> None:
+    """MODEL and --center."""
+    if positional:
+        p.add_argument("model", metavar="MODEL", help=MODEL_HELP)
+    p.add_argument("--center", choices=("mass", "centroid", "file"), default="mass",
+                   help="torque origin: 'mass' = centre of mass of the closed mesh (the paper's choice), "
+                        "'centroid' = mean of the vertices, 'file' = the file's own origin (what icrcpp "
+                        "uses). Every result records it under conditions.origin (default: %(default)s)")
+
+
+def add_contact_arguments(p: argparse.ArgumentParser) -> None:
+    """--contact, --mu, --edges, --mu-t, --force, --no-centre-wrench."""
+    g = p.add_argument_group("contact model (the same for every finger)")
+    g.add_argument("--contact", choices=("frictional", "frictionless", "soft"), default="frictional",
+                   help="'frictional': point contact with Coulomb friction; 'frictionless': normal force "
+                        "only (needs at least 7 fingers for force closure in 3-D); 'soft': frictional plus "
+                        "torsion about the normal (default: %(default)s)")
+    g.add_argument("--mu", type=_number("float", 0.0), default=0.5, metavar="MU",
+                   help="friction coefficient, >= 0 (frictional and soft; default: %(default)s)")
+    g.add_argument("--edges", type=_number("int", 3), default=8, metavar="L",
+                   help="number of edges L of the linearised friction cone, >= 3 (default: %(default)s)")
+    g.add_argument("--mu-t", type=_number("float", 0.0), default=0.5, metavar="MU_T", dest="mu_t",
+                   help="torsional friction coefficient of the soft finger: the two torsion columns carry "
+                        "+-MU_T x force about the normal (soft only; default: %(default)s)")
+    g.add_argument("--force", type=_number("float", 0.0, lo_open=True), default=1.0, metavar="F",
+                   help="magnitude F of every cone column, > 0 (default: %(default)s)")
+    g.add_argument("--no-centre-wrench", dest="centre_wrench", action="store_false",
+                   help="drop the centre column (0, 0, F) that precedes the L cone edges (kept by default, "
+                        "as in icrcpp)")
+
+
+def add_tws_arguments(p: argparse.ArgumentParser) -> None:
+    """--tws, --radius, --scale."""
+    g = p.add_argument_group("task wrench space (in the lambda-scaled wrench space)")
+    g.add_argument("--tws", choices=("insphere", "sphere"), default="insphere",
+                   help="'insphere': a ball of SCALE x the grasp's own GWS insphere radius (the paper's "
+                        "Table I); 'sphere': a ball of absolute radius RADIUS (default: %(default)s)")
+    g.add_argument("--radius", type=_number("float", 0.0), default=1e-3, metavar="RADIUS",
+                   help="ball radius for --tws sphere, >= 0 (default: %(default)s, as icrcpp's example)")
+    g.add_argument("--scale", type=_number("float", 0.0, 1.0), default=0.75, metavar="SCALE",
+                   help="fraction of the insphere radius for --tws insphere, in [0, 1] (default: %(default)s)")
+
+
+def add_test_arguments(p: argparse.ArgumentParser) -> None:
+    """--test, --explore, --x64."""
+    g = p.add_argument_group("algorithm")
+    g.add_argument("--test", choices=("primitive", "lp", "roa"), default="primitive",
+                   help="inclusion test: 'primitive' = one primitive wrench per search zone (paper Alg. 3); "
+                        "'lp' = any convex combination of a vertex's wrenches (Alg. 2, exact: the same "
+                        "decisions as an LP solver); 'roa' = Roa and Suarez's single search region per "
+                        "finger (default: %(default)s)")
+    g.add_argument("--explore", choices=("connected", "all"), default="connected",
+                   help="'connected': each region is the connected set of qualifying vertices around its "
+                        "seed (the paper's breadth-first growth); 'all': every qualifying vertex of the mesh "
+                        "(default: %(default)s)")
+    g.add_argument("--x64", action="store_true",
+                   help="run JAX in float64 (jax_enable_x64). The regions are the same either way; "
+                        "float32 is faster")
+
+
+def add_output_arguments(p: argparse.ArgumentParser, json_required: bool = False) -> None:
+    """--json, --png, --views, --dpi, --title, --quiet."""
+    g = p.add_argument_group("output")
+    g.add_argument("--json", metavar="OUT.json", required=json_required,
+                   help="write the result as JSON: regions (0-based vertex ids, one list per finger), "
+                        "num_points, sizes, status, conditions (every parameter, the origin included) and "
+                        "timing_s; parent directories are created")
+    g.add_argument("--png", metavar="OUT.png",
+                   help="also draw the regions on the mesh into this PNG (needs matplotlib); parent "
+                        "directories are created")
+    g.add_argument("--views", type=parse_views, default="front,side,top", metavar="V1,V2,...",
+                   help="comma-separated camera views for --png: front, back, side, left, top, bottom, iso "
+                        "(default: %(default)s)")
+    g.add_argument("--dpi", type=_number("int", 20, 1000), default=110,
+                   help="PNG resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
+    g.add_argument("--title", default=None, help="PNG title (default: model, contact, TWS, test, ICR points)")
+    g.add_argument("-q", "--quiet", action="store_true",
+                   help="print nothing on success (errors still go to stderr)")
+
+
+# ----------------------------------------------------------------------------- readers
+
+def enable_x64_if(args: argparse.Namespace) -> None:
+    if getattr(args, "x64", False):
+        import jax
+        jax.config.update("jax_enable_x64", True)
+
+
+def load_model(name: str, center: str = "mass"):
+    """The GraspObject named on the command line ('cup' or a path)."""
+    from . import data
+    from .mesh import load_object
+
+    c = None if center == "file" else center
+    if name == "cup" and not os.path.exists(name):
+        return data.cup(center=c)
+    return load_object(name, center=c)
+
+
+def contact_from_args(args: argparse.Namespace):
+    from .contact import Frictional, Frictionless, SoftFinger
+
+    if args.contact == "frictionless":
+        return Frictionless(force=args.force)
+    if args.contact == "soft":
+        return SoftFinger(mu=args.mu, edges=args.edges, force=args.force, centre_wrench=args.centre_wrench,
+                          mu_t=args.mu_t)
+    return Frictional(mu=args.mu, edges=args.edges, force=args.force, centre_wrench=args.centre_wrench)
+
+
+def tws_from_args(args: argparse.Namespace):
+    from .tws import InsphereTWS, SphereTWS
+
+    if args.tws == "sphere":
+        return SphereTWS(radius=args.radius)
+    return InsphereTWS(scale=args.scale)
+
+
+def parse_views(text: str) -> tuple:
+    """argparse type of --views: comma-separated names from icr_jax.plot.VIEWS."""
+    from .plot import VIEWS
+
+    views = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [v for v in views if v not in VIEWS]
+    if not views or bad:
+        raise argparse.ArgumentTypeError(f"unknown view {bad[0] if bad else text!r}; choose from "
+                                         f"{', '.join(VIEWS)}")
+    return views
+
+
+def write_json(path: str, payload: dict) -> None:
+    """Write ``payload`` as JSON, creating parent directories."""
+    parent = os.path.dirname(os.path.abspath(path))
+    os.makedirs(parent, exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(payload, fh, indent=1)
+        fh.write("\n")
+    os.replace(tmp, path)
+
+
+def _out(args, text: str = "") -> None:
+    if not getattr(args, "quiet", False):
+        print(text)
+
+
+def _ids_text(ids, width: int = 96, max_lines: int = 4, indent: str = "      ") -> str:
+    lines = textwrap.wrap(" ".join(str(int(i)) for i in ids), width=width - len(indent))
+    if len(lines) > max_lines:
+        shown = " ".join(lines[:max_lines]).split()
+        lines = lines[:max_lines]
+        lines[-1] += f" ... (+{len(ids) - len(shown)} more)"
+    return "\n".join(indent + ln for ln in lines)
+
+
+def _describe_contact(c: dict) -> str:
+    if c.get("kind") == "frictionless":
+        return f"frictionless, F={c.get('force')}"
+    s = f"{c.get('kind')} mu={c.get('mu')}, L={c.get('edges')}{' + centre' if c.get('centre_wrench') else ''}"
+    if c.get("kind") == "soft_finger":
+        s += f", mu_t={c.get('mu_t')}"
+    return s + f", F={c.get('force')}"
+
+
+def _describe_tws(t: dict, radius) -> str:
+    if t.get("kind") == "insphere":
+        r = f" = {radius:.4g}" if radius is not None else ""
+        return f"ball of {t.get('scale')} x GWS insphere radius{r}"
+    if t.get("kind") == "sphere":
+        return f"ball of radius {t.get('radius'):g}"
+    return str(t.get("kind"))
+
+
+def print_summary(args, obj, payload: dict) -> None:
+    """The readable account of one result (``ICRResult.to_json()`` layout)."""
+    if getattr(args, "quiet", False):
+        return
+    c = payload.get("conditions", {})
+    o = c.get("origin_point")
+    origin = c.get("origin", "?") + (f" ({', '.join(f'{x:.4g}' for x in o)} in file coordinates)" if o else "")
+    _out(args, f"{c.get('model', obj.name)}: {obj.num_points} vertices, {len(obj.faces)} faces; "
+               f"torque origin {origin}; lambda = {c.get('lambda', obj.lam):.6g}")
+    _out(args, f"contact {_describe_contact(c.get('contact', {}))}; TWS "
+               f"{_describe_tws(c.get('tws', {}), payload.get('tws_radius'))}; test {c.get('test')}, "
+               f"explore {c.get('explore')}, {c.get('dtype')}")
+    ir = payload.get("insphere_radius")
+    _out(args, f"GWS: {payload.get('num_facets')} facets, insphere radius "
+               f"{ir:.6g} ({payload.get('qhull_options')})" if ir is not None else "GWS: none")
+    grasp = c.get("grasp", [])
+    for n, r in enumerate(payload["regions"]):
+        seed = grasp[n] if n < len(grasp) else "?"
+        _out(args, f"  finger {n + 1}  seed {seed:>6}  {len(r):5d} vertices:")
+        _out(args, _ids_text(r))
+    t = payload.get("timing_s", {})
+    extra = ""
+    if payload.get("host_decisions"):
+        extra = f"; {payload['host_decisions']} re-decided on the host, {payload.get('lp_solves', 0)} LP solves"
+    _out(args, f"{payload.get('num_points')} ICR points in {t.get('total', float('nan')):.3f} s "
+               f"(hull {t.get('hull', 0):.3f} s, kernel {t.get('kernel', 0):.3f} s incl. compile, "
+               f"host {t.get('host', 0):.3f} s){extra}")
+
+
+# ----------------------------------------------------------------------------- compute
+
+def _configure_compute(p: argparse.ArgumentParser) -> None:
+    add_model_arguments(p)
+    p.add_argument("--grasp", type=_vertex_id, nargs="+", metavar="ID",
+                   help="the grasp: one 0-based vertex id per finger (position in the file's v list). "
+                        "Optional for MODEL 'cup' (default: icr_jax.data.CUP_GRASP, a 4-finger grasp)")
+    add_contact_arguments(p)
+    add_tws_arguments(p)
+    add_test_arguments(p)
+    add_output_arguments(p)
+
+
+def _run_compute(args: argparse.Namespace) -> int:
+    from . import data
+    from .icr import compute_icr
+
+    views = args.views
+    enable_x64_if(args)
+    contact = contact_from_args(args)
+    tws = tws_from_args(args)
+    obj = load_model(args.model, args.center)
+    grasp = args.grasp
+    if grasp is None:
+        if args.model != "cup":
+            raise CLIError("--grasp is required (one vertex id per finger) unless MODEL is 'cup'")
+        grasp = list(data.CUP_GRASP)
+    res = compute_icr(obj, grasp, contact=contact, tws=tws, test=args.test, explore=args.explore)
+    payload = res.to_json()
+    print_summary(args, obj, payload)
+    if args.json:
+        write_json(args.json, payload)
+        _out(args, f"wrote {args.json}")
+    if args.png:
+        _render(obj, res, args.png, views, args.dpi, args.title)
+        _out(args, f"wrote {args.png}")
+    return 0
+
+
+def _render(obj, result, path, views, dpi, title):
+    try:
+        from .plot import render_png
+    except ImportError as exc:  # pragma: no cover - matplotlib missing
+        raise CLIError(f"--png needs matplotlib: pip install \"icr-jax[plot]\" ({exc})") from None
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:  # pragma: no cover
+        raise CLIError("--png needs matplotlib: pip install \"icr-jax[plot]\"") from None
+    render_png(obj, result, path, views=views, dpi=dpi, title=title)
+
+
+# ----------------------------------------------------------------------------- render
+
+def _configure_render(p: argparse.ArgumentParser) -> None:
+    p.add_argument("result", metavar="RESULT.json", help="a result written by 'icr-jax compute --json'")
+    p.add_argument("--model", required=True, metavar="MODEL",
+                   help="the mesh the result was computed on: " + MODEL_HELP)
+    p.add_argument("--png", required=True, metavar="OUT.png",
+                   help="the PNG to write; parent directories are created")
+    p.add_argument("--views", type=parse_views, default="front,side,top", metavar="V1,V2,...",
+                   help="comma-separated camera views: front, back, side, left, top, bottom, iso "
+                        "(default: %(default)s)")
+    p.add_argument("--dpi", type=_number("int", 20, 1000), default=110,
+                   help="resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
+    p.add_argument("--title", default=None, help="title (default: model, contact, TWS, test, ICR points)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+
+def _run_render(args: argparse.Namespace) -> int:
+    views = args.views
+    try:
+        with open(args.result, "r", encoding="utf-8") as fh:
+            payload = json.load(fh)
+    except FileNotFoundError:
+        raise CLIError(f"no such result file: {args.result}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CLIError(f"{args.result} is not a JSON result: {exc}") from None
+    if not isinstance(payload, dict) or not isinstance(payload.get("regions"), list):
+        raise CLIError(f"{args.result} has no 'regions' list (write it with 'icr-jax compute --json')")
+    conds = payload.get("conditions") or {}
+    center = conds.get("origin", "mass")
+    obj = load_model(args.model, center if center in ("mass", "centroid", "file") else "mass")
+    nv = conds.get("num_vertices")
+    if nv is not None and nv != obj.num_points:
+        raise CLIError(f"{args.result} was computed on a mesh with {nv} vertices; {args.model} has "
+                       f"{obj.num_points}")
+    try:
+        ids = [int(v) for r in payload["regions"] for v in r]
+    except (TypeError, ValueError):
+        raise CLIError(f"{args.result}: regions must be lists of vertex ids") from None
+    if ids and (min(ids) < 0 or max(ids) >= obj.num_points):
+        raise CLIError(f"{args.result} holds vertex ids outside 0..{obj.num_points - 1} of {args.model}")
+    grasp = conds.get("grasp")
+    if grasp is not None and len(grasp) != len(payload["regions"]):
+        raise CLIError(f"{args.result}: {len(payload['regions'])} regions but a grasp of {len(grasp)} ids")
+    _render(obj, payload, args.png, views, args.dpi, args.title)
+    _out(args, f"wrote {args.png}")
+    return 0
+
+
+register_command(
+    "compute", "independent contact regions of one grasp (print, --json, --png)", _configure_compute,
+    _run_compute,
+    description="Compute the independent contact regions of one grasp on a mesh: one region of vertex ids "
+                "per finger such that any choice of one vertex per region is still a force-closure grasp "
+                "that resists the task wrench space. Prints the regions; --json saves them, --png draws "
+                "them. Example: icr-jax compute cup --json out/cup.json --png out/cup.png")
+register_command(
+    "render", "draw a saved result (from compute --json) into a PNG", _configure_render, _run_render,
+    description="Draw the regions of a result saved by 'icr-jax compute --json' on its mesh. Example: "
+                "icr-jax render out/cup.json --model cup --png out/cup.png")
+
+
+# ----------------------------------------------------------------------------- main
+
+def _load_extensions() -> None:
+    for mod in EXTENSION_MODULES:
+        try:
+            spec = importlib.util.find_spec(mod)
+        except (ImportError, ValueError):  # pragma: no cover
+            spec = None
+        if spec is not None:
+            importlib.import_module(mod)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser (every registered subcommand)."""
+    from . import __version__
+
+    _load_extensions()
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Independent contact regions (ICR) for force-closure grasps on triangle meshes "
+                    "(Krug et al., IROS 2010), computed with JAX.",
+        epilog="Run 'icr-jax COMMAND --help' for a command's options. Exit status: 0 success, 1 error "
+               "(one line on stderr), 2 usage error.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    sub.required = True
+    for cmd in COMMANDS.values():
+        sp = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description)
+        cmd.configure(sp)
+        sp.set_defaults(_run=cmd.run, _parser=sp)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of ``icr-jax``; returns the exit status (argparse exits 2 on usage errors)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from .errors import ICRError
+
+    try:
+        return int(args._run(args) or 0)
+    except argparse.ArgumentTypeError as exc:  # a value checked after parsing (e.g. --views)
+        args._parser.error(str(exc))
+    except (ICRError, CLIError, OSError) as exc:
+        msg = " ".join(str(exc).split()) or type(exc).__name__
+        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in msg:
+            msg += f": {exc.filename}"
+        print(f"{PROG}: error: {msg}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # pragma: no cover
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""Shared test configuration.
+
+* float64 for the whole test session (``jax_enable_x64`` is set before anything imports JAX
+  computations; the float32 path is tested in a subprocess, see test_properties.py).
+* The shared data folder (models, reference results): ``$ICR_SHARED``, else
+  ``<repo>/../shared``.  Tests that need it FAIL when it is missing, unless
+  ``ICR_ALLOW_MISSING_SHARED=1``, in which case they are skipped.
+* Cached loaders of the models for icr_jax and for the independent reference
+  (tests/reference.py), and converters from one neutral case description to both
+  libraries' contact / TWS objects.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+TESTS_DIR = Path(__file__).resolve().parent
+REPO = TESTS_DIR.parent
+for p in (str(REPO), str(TESTS_DIR)):
+    if p not in sys.path:
+        sys.path.insert(0, p)
+
+import reference as ref  # noqa: E402
+
+MODELS = ("cup", "Fish_5k", "sphere")
+
+
+def shared_path() -> Path:
+    env = os.environ.get("ICR_SHARED")
+    return Path(env).resolve() if env else (REPO.parent / "shared").resolve()
+
+
+def require_shared() -> Path:
+    """The shared folder, or fail (skip with ICR_ALLOW_MISSING_SHARED=1) with a clear message."""
+    p = shared_path()
+    if (p / "models").is_dir() and (p / "ref").is_dir():
+        return p
+    msg = (f"shared data folder not found at {p} (needs models/ and ref/). Set ICR_SHARED to the "
+           f"folder holding models/*.obj and ref/*.json, or ICR_ALLOW_MISSING_SHARED=1 to skip "
+           f"the tests that need it.")
+    if os.environ.get("ICR_ALLOW_MISSING_SHARED") == "1":
+        pytest.skip(msg)
+    pytest.fail(msg, pytrace=False)
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    return require_shared()
+
+
+def model_path(name: str) -> Path:
+    return require_shared() / "models" / f"{name}.obj"
+
+
+@lru_cache(maxsize=None)
+def ref_obj(name: str, center=None) -> "ref.RefObject":
+    return ref.load(model_path(name), center=center)
+
+
+@lru_cache(maxsize=None)
+def icr_obj(name: str, center=None):
+    import icr_jax as icr
+    return icr.load_object(model_path(name), center=center)
+
+
+@lru_cache(maxsize=None)
+def ref_json(name: str) -> dict:
+    import json
+    with open(require_shared() / "ref" / name) as fh:
+        return json.load(fh)
+
+
+# ----------------------------------------------------------------------------- case descriptions
+# A contact is described neutrally as a tuple:
+#   ("frictional", mu, edges, centre) | ("soft", mu, edges, mu_t) | ("frictionless",)
+# A TWS as ("sphere", radius) | ("insphere", scale) | ("discrete", (T, 6) array as nested tuples)
+
+def icr_contact(desc):
+    import icr_jax as icr
+    kind = desc[0]
+    if kind == "frictional":
+        return icr.Frictional(mu=desc[1], edges=desc[2], centre_wrench=desc[3])
+    if kind == "soft":
+        return icr.SoftFinger(mu=desc[1], edges=desc[2], mu_t=desc[3])
+    if kind == "frictionless":
+        return icr.Frictionless()
+    raise ValueError(desc)
+
+
+def ref_contact(desc) -> "ref.Contact":
+    kind = desc[0]
+    if kind == "frictional":
+        return ref.Contact("frictional", mu=desc[1], edges=desc[2], centre=desc[3])
+    if kind == "soft":
+        return ref.Contact("soft", mu=desc[1], edges=desc[2], centre=True, mu_t=desc[3])
+    if kind == "frictionless":
+        return ref.Contact("frictionless")
+    raise ValueError(desc)
+
+
+def icr_tws(desc):
+    import icr_jax as icr
+    if desc[0] == "sphere":
+        return icr.SphereTWS(radius=desc[1])
+    if desc[0] == "insphere":
+        return icr.InsphereTWS(scale=desc[1])
+    if desc[0] == "discrete":
+        return icr.DiscreteTWS(np.array(desc[1], dtype=np.float64))
+    raise ValueError(desc)
+
+
+def ref_tws(desc) -> "ref.TWS":
+    if desc[0] in ("sphere", "insphere"):
+        return ref.TWS(desc[0], float(desc[1]))
+    if desc[0] == "discrete":
+        return ref.TWS("discrete", wrenches=tuple(tuple(float(x) for x in t) for t in desc[1]))
+    raise ValueError(desc)
+
+
+def icrcpp_contact(entry):
+    """Neutral contact description of an icrcpp_*.json grasp entry."""
+    t = entry["contact_type"]
+    if t == "Frictional":
+        return ("frictional", entry["mu"], entry["L"], True)
+    if t == "Soft_Finger":
+        return ("soft", entry["mu"], entry["L"], entry["mu_t"])
+    if t == "Frictionless":
+        return ("frictionless",)
+    raise ValueError(t)
+
+
+def icrcpp_tws(entry):
+    if entry["tws"] == "alpha_0.75":
+        return ("insphere", 0.75)
+    if entry["tws"] == "abs_1e-3":
+        return ("sphere", 1e-3)
+    raise ValueError(entry["tws"])
+
+
+def as_sets(regions):
+    return [set(int(x) for x in r) for r in regions]
+
+
+def region_diff(got, want):
+    """Human-readable per-region set differences ('' if equal)."""
+    out = []
+    for n, (g, w) in enumerate(zip(as_sets(got), as_sets(want))):
+        if g != w:
+            out.append(f"region {n}: extra {sorted(g - w)} missing {sorted(w - g)} (sizes {len(g)} vs {len(w)})")
+    if len(got) != len(want):
+        out.append(f"{len(got)} regions vs {len(want)}")
+    return "; ".join(out)
+
+
+@lru_cache(maxsize=None)
+def sampled_grasps(model: str, center, contact_desc, n_fingers: int, count: int, seed: int,
+                   min_insphere: float = 0.0) -> tuple:
+    """Seeded force-closure grasps drawn with the reference's own wrenches and hull."""
+    o = ref_obj(model, center)
+    gs = ref.sample_grasps(o, ref_contact(contact_desc), n_fingers, count, seed, min_insphere)
+    return tuple(tuple(g) for g in gs)

@@ -1,0 +1,231 @@
+"""The icr-jax command line: outputs, agreement with compute_icr, exit codes and one-line errors."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import icr_jax as icr
+from icr_jax import cli, data
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_main(argv, capsys):
+    """(exit status, stdout, stderr) of cli.main in this process (argparse's SystemExit caught)."""
+    try:
+        rc = cli.main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def one_line_error(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, f"expected one line on stderr, got:\n{err}"
+    assert lines[0].startswith("icr-jax: error: "), lines[0]
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def cup():
+    return data.cup()
+
+
+@pytest.fixture(scope="module")
+def not_force_closure(cup):
+    g = [0] + [int(x) for x in cup.neighbors(0)[:3]]  # four neighbouring vertices
+    with pytest.raises(icr.NotForceClosureError):
+        icr.compute_icr(cup, g)
+    return g
+
+
+def test_compute_cup_writes_json_and_png(tmp_path, capsys, cup):
+    out_json = tmp_path / "deep" / "dir" / "cup.json"
+    out_png = tmp_path / "pics" / "cup.png"
+    rc, out, err = run_main(["compute", "cup", "--json", out_json, "--png", out_png], capsys)
+    assert rc == 0, err
+    payload = json.loads(out_json.read_text())
+    want = icr.compute_icr(cup, data.CUP_GRASP)
+    assert payload["regions"] == [r.tolist() for r in want.regions]
+    assert payload["num_points"] == int(want.sizes.sum())
+    assert payload["conditions"]["origin"] == "mass"
+    assert payload["conditions"]["grasp"] == list(data.CUP_GRASP)
+    assert {"hull", "kernel", "host", "total"} <= set(payload["timing_s"])
+    assert out_png.stat().st_size > 20_000
+    assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for n, seed in enumerate(data.CUP_GRASP):
+        assert f"finger {n + 1}" in out and str(seed) in out
+    assert "wrote" in out
+
+
+@pytest.mark.parametrize("extra, kwargs", [
+    (["--test", "lp", "--center", "file", "--tws", "sphere", "--radius", "0.002"],
+     dict(test="lp", center=None, tws=icr.SphereTWS(0.002))),
+    (["--contact", "soft", "--mu", "0.5", "--edges", "6", "--mu-t", "0.3", "--explore", "all"],
+     dict(contact=icr.SoftFinger(mu=0.5, edges=6, mu_t=0.3), explore="all")),
+    (["--mu", "0.8", "--edges", "6", "--no-centre-wrench", "--scale", "0.5"],
+     dict(contact=icr.Frictional(mu=0.8, edges=6, centre_wrench=False), tws=icr.InsphereTWS(0.5))),
+])
+def test_compute_options_match_library(tmp_path, capsys, extra, kwargs):
+    grasp = list(data.CUP_GRASP)
+    out_json = tmp_path / "r.json"
+    rc, out, err = run_main(["compute", "cup", "--grasp", *grasp, "-q", "--json", out_json, *extra], capsys)
+    assert rc == 0, err
+    assert out == ""  # --quiet
+    center = kwargs.pop("center", "mass")
+    want = icr.compute_icr(data.cup(center=center), grasp, **kwargs)
+    payload = json.loads(out_json.read_text())
+    assert payload["regions"] == [r.tolist() for r in want.regions]
+    assert payload["conditions"]["contact"] == want.conditions["contact"]
+    assert payload["conditions"]["tws"] == want.conditions["tws"]
+    assert payload["conditions"]["origin"] == ("file" if center is None else "mass")
+
+
+def test_compute_model_path_needs_grasp(tmp_path, capsys):
+    path = data.path("cup.obj")
+    rc, out, err = run_main(["compute", path, "--json", tmp_path / "x.json"], capsys)
+    assert rc == 1
+    assert "--grasp" in one_line_error(err)
+    rc, out, err = run_main(["compute", path, "--grasp", *data.CUP_GRASP, "--json", tmp_path / "x.json"], capsys)
+    assert rc == 0, err
+    assert json.loads((tmp_path / "x.json").read_text())["conditions"]["model"] == "cup.obj"
+
+
+def test_render_from_json(tmp_path, capsys):
+    res_json = tmp_path / "r.json"
+    rc, _, err = run_main(["compute", "cup", "-q", "--json", res_json], capsys)
+    assert rc == 0, err
+    png = tmp_path / "out" / "r.png"
+    rc, out, err = run_main(["render", res_json, "--model", "cup", "--png", png, "--views", "iso,top",
+                             "--dpi", "60"], capsys)
+    assert rc == 0, err
+    from matplotlib.image import imread
+    img = imread(png)
+    assert img.shape[1] == 2 * 4 * 60  # two views of 4 inches at 60 dpi
+    assert f"wrote {png}" in out
+
+
+def test_render_errors(tmp_path, capsys):
+    rc, _, err = run_main(["render", tmp_path / "missing.json", "--model", "cup", "--png", tmp_path / "a.png"],
+                          capsys)
+    assert rc == 1 and "missing.json" in one_line_error(err)
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    rc, _, err = run_main(["render", bad, "--model", "cup", "--png", tmp_path / "a.png"], capsys)
+    assert rc == 1 and "not a JSON result" in one_line_error(err)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"regions": [[0, 1], [5000]], "conditions": {"grasp": [0, 5000]}}))
+    rc, _, err = run_main(["render", other, "--model", "cup", "--png", tmp_path / "a.png"], capsys)
+    assert rc == 1 and "outside" in one_line_error(err)
+
+
+def test_missing_model_file(tmp_path, capsys):
+    rc, out, err = run_main(["compute", tmp_path / "nothere.obj", "--grasp", 1, 2, 3, 4,
+                             "--json", tmp_path / "x.json"], capsys)
+    assert rc == 1
+    assert "nothere.obj" in one_line_error(err)
+    assert not (tmp_path / "x.json").exists()
+
+
+@pytest.mark.parametrize("grasp, words", [
+    ([1, 2, 3, 99999], "out of range"),
+    ([5, 5, 6, 7], "repeated"),
+    ([-1, 2, 3, 4], "out of range"),
+])
+def test_bad_grasp(tmp_path, capsys, grasp, words):
+    rc, out, err = run_main(["compute", "cup", "--grasp", *grasp, "--json", tmp_path / "x.json"], capsys)
+    assert rc == 1
+    assert words in one_line_error(err)
+
+
+def test_not_force_closure(tmp_path, capsys, not_force_closure):
+    rc, out, err = run_main(["compute", "cup", "--grasp", *not_force_closure, "--json", tmp_path / "x.json"],
+                            capsys)
+    assert rc == 1
+    assert "not force closure" in one_line_error(err)
+
+
+def test_tws_not_contained(tmp_path, capsys):
+    rc, out, err = run_main(["compute", "cup", "--tws", "sphere", "--radius", "5", "--json", tmp_path / "x.json"],
+                            capsys)
+    assert rc == 1
+    assert "task wrench space" in one_line_error(err)
+
+
+@pytest.mark.parametrize("argv", [
+    ["compute", "cup", "--jsn", "x.json"],                 # mistyped option
+    ["compute", "cup", "--test", "lps"],                   # bad choice
+    ["compute", "cup", "--mu", "-0.5"],                    # out of range
+    ["compute", "cup", "--mu", "abc"],                     # not a number
+    ["compute", "cup", "--edges", "2"],
+    ["compute", "cup", "--scale", "1.5"],
+    ["compute", "cup", "--grasp", "1", "x"],               # not an id
+    ["compute", "cup", "--views", "front,sideways"],
+    ["comput", "cup"],                                     # mistyped command
+    [],                                                    # no command
+    ["render", "r.json", "--png", "x.png"],                # --model missing
+])
+def test_usage_errors_exit_2(capsys, argv):
+    rc, out, err = run_main(argv, capsys)
+    assert rc == 2
+    assert "usage:" in err and "error:" in err
+    assert "Traceback" not in err
+
+
+def test_help_texts(capsys):
+    for argv in (["--help"], ["compute", "--help"], ["render", "--help"]):
+        rc, out, err = run_main(argv, capsys)
+        assert rc == 0
+        assert "usage:" in out
+    rc, out, _ = run_main(["compute", "--help"], capsys)
+    for opt in ("--grasp", "--center", "--contact", "--mu", "--edges", "--mu-t", "--force", "--no-centre-wrench",
+                "--tws", "--radius", "--scale", "--test", "--explore", "--x64", "--json", "--png", "--quiet"):
+        assert opt in out, opt
+    # every option has a help text (argparse prints nothing after an option without one)
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, sp in sub.choices.items():
+        for action in sp._actions:
+            assert action.help, f"{name} {action.option_strings or action.dest} has no help text"
+
+
+def test_registry_extension_point(capsys):
+    calls = []
+
+    def configure(p):
+        p.add_argument("--n", type=int, default=3, help="how many")
+
+    def run(args):
+        calls.append(args.n)
+        print("hello", args.n)
+        return 0
+
+    cli.register_command("hello_test", "a test command", configure, run)
+    try:
+        rc, out, err = run_main(["hello_test", "--n", "5"], capsys)
+        assert rc == 0 and calls == [5] and "hello 5" in out
+        rc, out, err = run_main(["--help"], capsys)
+        assert "hello_test" in out
+    finally:
+        cli.COMMANDS.pop("hello_test", None)
+
+
+def test_console_process_exit_codes(tmp_path):
+    """The real process: exit 1 with one stderr line and no traceback; exit 2 on usage errors."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, "-m", "icr_jax.cli"]
+    p = subprocess.run(cmd + ["compute", str(tmp_path / "none.obj"), "--grasp", "1", "2", "3", "4"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 1, p.stderr
+    assert p.stderr.strip().count("\n") == 0 and p.stderr.startswith("icr-jax: error: no such mesh file")
+    p = subprocess.run(cmd + ["compute", "cup", "--bogus"], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 2 and "unrecognized arguments: --bogus" in p.stderr
