@@ -53,7 +53,8 @@ def primitive_wrenches(obj: GraspObject, contact: ContactModel) -> np.ndarray:
         return np.concatenate([f, tau[..., None] / lam], axis=-1)
     R = rotations(n)
     f = np.einsum("sij,mj->smi", R, cols[:, :3])               # (S, M, 3)
-    tau = np.cross(p[:, None, :], f) + cols[None, :, 3:4] * n[:, None, :]  # R (0,0,t) = t n
+    # R (0, 0, t) = t R e_z: the rotated z, not the file normal (unit only to 1e-6)
+    tau = np.cross(p[:, None, :], f) + cols[None, :, 3:4] * R[:, None, :, 2]
     return np.concatenate([f, tau / lam], axis=-1)
 
 
