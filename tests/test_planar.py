@@ -94,18 +94,23 @@ def ref_icr(points, normals, grasp, mu, centre=False, radius=1e-3, test="primiti
     return regions
 
 
-def random_convex_polygon(seed=3, n_corners=9, per_edge=5):
-    """A random convex polygon sampled with ``per_edge`` points per edge (corner normals: bisectors)."""
+def random_convex_polygon(seed=3, n_corners=10, per_edge=6):
+    """A random convex polygon: ``n_corners`` corners at sorted random angles on a random rotated
+    ellipse (so convex), each edge sampled with ``per_edge`` points; corner normals are bisectors.
+
+    60 points, as the ellipse, so both share compiled kernels (shapes depend on S).
+    """
     rng = np.random.default_rng(seed)
-    hull = ConvexHull(rng.normal(size=(40, 2)) * [1.6, 1.0])
-    corners = hull.points[hull.vertices][:n_corners]        # counter-clockwise
-    corners = corners[ConvexHull(corners).vertices]
-    pts, nrm = [], []
+    ang = np.sort(rng.uniform(0, 2 * np.pi, n_corners))
+    rot = rng.uniform(0, np.pi)
+    R = np.array([[np.cos(rot), -np.sin(rot)], [np.sin(rot), np.cos(rot)]])
+    corners = (np.column_stack([1.7 * np.cos(ang), 0.9 * np.sin(ang)]) @ R.T) + rng.normal(size=2) * 0.3
     K = len(corners)
     edge_n = []
     for i in range(K):
         d = corners[(i + 1) % K] - corners[i]
         edge_n.append(np.array([-d[1], d[0]]) / np.linalg.norm(d))   # left of a ccw edge: inward
+    pts, nrm = [], []
     for i in range(K):
         bis = edge_n[i] + edge_n[i - 1]
         pts.append(corners[i])
@@ -202,7 +207,8 @@ def test_ellipse_matches_reference(test):
     obj = icr.ellipse()
     for grasp, mu, centre in ELLIPSE_CASES:
         contact = icr.Frictional(mu=mu, centre_wrench=centre)
-        for explore in (("connected", "all") if not centre else ("connected",)):   # fewer compilations
+        # "all" (dense kernels) for the 2-column cones of the primitive and LP tests: fewer compilations
+        for explore in ("connected", "all") if not centre and test != "roa" else ("connected",):
             got = icr.compute_icr(obj, grasp, contact=contact, tws=icr.SphereTWS(1e-3), test=test, explore=explore)
             want = ref_icr(obj.points, obj.normals, grasp, mu, centre, 1e-3, test, explore)
             assert [r.tolist() for r in got.regions] == want, (grasp, mu, centre, test, explore)
@@ -212,7 +218,7 @@ def test_ellipse_matches_reference(test):
 def test_random_polygon_matches_reference(test):
     pts, nrm = random_convex_polygon()
     obj = icr.planar_object(pts, nrm, center="mass")
-    assert obj.num_points % 5 == 0 and obj.num_points >= 30
+    assert obj.num_points == 60
     cases = [(mu, centre, g) for mu, centre in [(0.2, False), (0.5, True)]
              for g in fc_grasps(obj, mu, centre, 2, 4, seed=7)]
     if test == "primitive":
