@@ -163,7 +163,7 @@ def _build(points_file, normals, faces, center, name, mesh_for_mass=None) -> Gra
     if faces.ndim != 2 or faces.shape[1] not in (2, 3):
         raise InvalidMeshError(f"faces must have shape (F, 3) (or (E, 2) for planar rings), got {faces.shape}")
     _validate(points_file, normals, faces, name)
-    if center == "mass" and mesh_for_mass is None and points_file.shape[1] == 3:
+    if isinstance(center, str) and center == "mass" and mesh_for_mass is None and points_file.shape[1] == 3:
         import trimesh
         mesh_for_mass = trimesh.Trimesh(points_file, faces, process=False)
     origin, kind = _origin(points_file, center, mesh_for_mass)
@@ -278,7 +278,8 @@ def from_trimesh(mesh, center: Optional[Union[str, np.ndarray]] = "mass",
     points = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     normals = -np.asarray(mesh.vertex_normals, dtype=np.float64) if inward_normals is None else inward_normals
-    return _build(points, normals, faces, center, name, mesh_for_mass=mesh if center == "mass" else None)
+    is_mass = isinstance(center, str) and center == "mass"
+    return _build(points, normals, faces, center, name, mesh_for_mass=mesh if is_mass else None)
 
 
 def from_arrays(points: np.ndarray, inward_normals: np.ndarray, faces: np.ndarray,

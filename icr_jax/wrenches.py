@@ -47,7 +47,7 @@ def primitive_wrenches(obj: GraspObject, contact: ContactModel) -> np.ndarray:
     cols = contact.local_columns(obj.dim)
     p, n, lam = obj.points, obj.normals, obj.lam
     if obj.dim == 2:
-        t = np.stack([-n[:, 1], n[:, 0]], axis=1)  # tangent: n rotated by -90 degrees... consistent frame
+        t = np.stack([-n[:, 1], n[:, 0]], axis=1)  # tangent: n rotated by +90 degrees
         f = cols[None, :, 0:1] * t[:, None, :] + cols[None, :, 1:2] * n[:, None, :]  # (S, M, 2)
         tau = p[:, None, 0] * f[..., 1] - p[:, None, 1] * f[..., 0]
         return np.concatenate([f, tau[..., None] / lam], axis=-1)
