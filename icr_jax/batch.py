@@ -20,7 +20,7 @@ import numpy as np
 from . import growth as _growth
 from .contact import ContactModel
 from .errors import ICRError, InvalidGraspError
-from .icr import (PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
+from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
                   default_tws, device_tables, float_dtype, prepare_grasp, raise_for, resolve_on_host)
 from .mesh import GraspObject
 from .result import Status
@@ -201,7 +201,7 @@ class _Runner:
         self.Q = min(S, 2048)
         self.t_kernel = self.t_host = self.t_compile = 0.0
 
-    def _kernel(self, seeds, A, e, overrides, band):
+    def _kernel(self, seeds, A, e, overrides, band, optimistic=True):
         """(ok, undecided), each (F, S) numpy, for flattened finger problems."""
         key = (self.test, self.explore, self.strategy) + A.shape + (self.Q, self.lanes, self.chunk)
         t0 = time.perf_counter()
@@ -210,7 +210,7 @@ class _Runner:
                 g = _growth.grow_many(self.Wd, self.nbd, jnp.asarray(seeds), jnp.asarray(A, self.dtype),
                                       jnp.asarray(e, self.dtype), jnp.asarray(overrides),
                                       jnp.asarray(band, self.dtype), test=self.test, lanes=self.lanes,
-                                      queue_capacity=self.Q, chunk=self.chunk)
+                                      queue_capacity=self.Q, chunk=self.chunk, optimistic=optimistic)
                 if not bool(np.any(g.overflow)):
                     ok, und = np.array(g.member), np.array(g.undecided)
                     break
@@ -247,9 +247,15 @@ class _Runner:
         overrides = np.zeros((F, S + 1), np.int8)
         host = np.zeros(b, np.int64)
         lp = np.zeros(b, np.int64)
-        for attempt in range(3):
-            ok, und = self._kernel(seeds, A, e, overrides, band)
-            und[b * N:] = False
+        run = np.zeros(F, bool)
+        run[:b * N] = True
+        ok = np.zeros((F, S), bool)
+        for attempt in range(MAX_RUNS):
+            # only problems with open decisions run again; the others keep their masks
+            new_ok, und = self._kernel(np.where(run, seeds, S).astype(np.int32), A, e, overrides, band,
+                                       optimistic=attempt >= PESSIMISTIC_RUNS)
+            ok[run] = new_ok[run]
+            und[~run] = False
             if not und.any():
                 break
             t0 = time.perf_counter()
@@ -266,6 +272,9 @@ class _Runner:
                 o = overrides[:, :S]
                 ok = np.where(o == _growth.PASS, True, np.where(o == _growth.FAIL, False, ok))
                 break
+            run = und.any(axis=1)
+        else:  # pragma: no cover - the optimistic run makes the next one exact (growth.py)
+            raise RuntimeError("growth did not settle after host re-decisions")
         ok = ok[:b * N]
         t0 = time.perf_counter()
         if self.explore == "all":

@@ -15,10 +15,11 @@ reruns (jax-md style), so results are never silently truncated.
 chunks, so memory stays bounded); ``connected_component`` then gives the seed's component.
 This is the dense strategy (for ``explore="all"``, and a cross-check of the frontier one).
 
-Undecided vertices (see inclusion.py) are treated optimistically as passing while growing,
-so one run discovers every vertex whose decision can matter; the caller decides those on the
-host and reruns with ``overrides`` (0 unknown, 1 pass, 2 fail).  The rerun explores a subset
-of the first run's vertices, all decided, so two runs always give the exact regions.
+Undecided vertices (see inclusion.py) are decided on the host and the growth is rerun with
+``overrides`` (0 unknown, 1 pass, 2 fail).  A pessimistic run stops at undecided vertices
+(fewest host decisions); an optimistic run grows through them, so it discovers every vertex
+whose decision can matter: after it, one rerun with those decided explores a subset of its
+vertices, all decided, and is exact.  Callers do up to two pessimistic runs, then that.
 """
 from __future__ import annotations
 
@@ -77,8 +78,8 @@ def _lane_load(queue, tail, stamp, overflow, f, seed, nbr, S, Q, C):
                          jnp.ones(nbr.shape[1], bool), S, Q, C)
 
 
-@partial(jax.jit, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
-def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capacity, chunk=8) -> Growth:
+def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capacity, chunk=8,
+              optimistic=True) -> Growth:
     """Breadth-first growth of F independent finger problems, on ``lanes`` persistent lanes.
 
     A finger problem is one finger of one grasp: its seed and its zones.  Each lane grows one
@@ -93,9 +94,17 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
       overrides: (F, S+1) int8 host decisions (UNKNOWN / PASS / FAIL).
       band: (F,) decision margins (inclusion.band_for).
       test: "primitive", "lp" or "roa".  lanes: L.  queue_capacity: Q.  chunk: C.
+      optimistic: grow through undecided vertices (True) or stop at them (False); traced, so
+        both kinds of run share one compiled kernel.
     Returns:
       Growth with member/undecided (F, S) and overflow (F,).
     """
+    return _grow_many(W, nbr, seeds, A, e, overrides, band, jnp.asarray(optimistic, bool), test=test,
+                      lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
+
+
+@partial(jax.jit, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
+def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes, queue_capacity, chunk):
     S = W.shape[0] - 1
     F = seeds.shape[0]
     L, Q, C = int(lanes), int(queue_capacity), int(chunk)
@@ -126,7 +135,8 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
         o = ovp[f, ids]
         unsure = valid & ~decided & (o == UNKNOWN)
         # undecided vertices grow optimistically; the caller re-decides and reruns (module doc)
-        ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, passes | ~decided)) & valid
+        guess = jnp.where(optimistic, passes | ~decided, passes)
+        ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess)) & valid
         return ids, ok, unsure
 
     def grow_lane(q, t, st, ov, f, ids, ok):
@@ -167,12 +177,13 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
     return Growth(member[:F, :S], und[:F, :S], overflow[:F], steps)
 
 
-def grow_connected(W, nbr, seeds, A, e, overrides, band, *, test, queue_capacity, chunk=8) -> Growth:
+def grow_connected(W, nbr, seeds, A, e, overrides, band, *, test, queue_capacity, chunk=8,
+                   optimistic=True) -> Growth:
     """One grasp: ``grow_many`` with one lane per finger.  Shapes as grow_many with F = N."""
     N = seeds.shape[0]
     band = jnp.broadcast_to(jnp.asarray(band, A.dtype), (N,))
     return grow_many(W, nbr, seeds, A, e, overrides, band, test=test, lanes=N,
-                     queue_capacity=queue_capacity, chunk=chunk)
+                     queue_capacity=queue_capacity, chunk=chunk, optimistic=optimistic)
 
 
 @partial(jax.jit, static_argnames=("test", "chunk"))

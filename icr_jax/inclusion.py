@@ -138,31 +138,55 @@ def lp_value(G: np.ndarray) -> float:
 def decide_host(test: str, A: np.ndarray, e: np.ndarray, W: np.ndarray, count: int) -> tuple[bool, int]:
     """Exact float64 decision of one vertex W (M, K) against one finger's zones A (Z, R, K), e (Z, R).
 
+    The LP test uses exact certificates first (a column or a segment that satisfies every row:
+    pass; a row, or a mix of two rows, that every column violates: fail) and HiGHS only for
+    the zones they leave open, most promising failures first.
     Returns (passes, number of LP solves).  ``count`` is the number of real zones.
     """
-    solves = 0
+    rows = e[:count] > -1e29
+    G = np.einsum("zrk,mk->zrm", A[:count], W) + e[:count][..., None]     # (Z, R, M)
+    G = np.where(rows[..., None], G, -np.inf)
     if test == "roa":
-        rows = e[:count] > -1e29
-        G = np.einsum("zrk,mk->zrm", A[:count], W) + e[:count][..., None]
-        G = np.where(rows[..., None], G, -np.inf)
         return bool(np.any(G.max(axis=(0, 1)) < 0.0)), 0
-    for z in range(count):
-        rows = e[z] > -1e29
-        G = A[z][rows] @ W.T + e[z][rows][:, None]
-        if test == "primitive":
-            if not np.any(G.max(axis=0) <= 0.0):
-                return False, solves
-            continue
-        if np.any(G.max(axis=0) <= LP_THRESHOLD):
-            continue
-        if np.any(G.min(axis=1) > LP_THRESHOLD):
-            return False, solves
-        if _segment_ok_host(G, LP_THRESHOLD):
-            continue
+    colmax = G.max(axis=1)                                                 # (Z, M)
+    if test == "primitive":
+        return bool(np.all(np.any(colmax <= 0.0, axis=1))), 0
+    thr = LP_THRESHOLD
+    if np.any(G.min(axis=2) > thr):                                        # one row fails a zone
+        return False, 0
+    open_zones = [z for z in range(count) if not np.any(colmax[z] <= thr)]
+    open_zones = [z for z in open_zones if not _segment_ok_host(G[z][rows[z]], thr)]
+    for z in open_zones:
+        if _row_pair_fail_host(G[z][rows[z]], thr):
+            return False, 0
+    # the zone whose best single row comes closest to failing it goes first
+    open_zones.sort(key=lambda z: -G[z][rows[z]].min(axis=1).max())
+    solves = 0
+    for z in open_zones:
         solves += 1
-        if lp_value(G) > LP_THRESHOLD:
+        if lp_value(G[z][rows[z]]) > thr:
             return False, solves
     return True, solves
+
+
+def _row_pair_fail_host(G: np.ndarray, thr: float, tries: int = 4) -> bool:
+    """Some mix t row_a + (1 - t) row_b of one of the ``tries`` best rows with any row exceeds thr on every column.
+
+    Such a mix y is a dual certificate: every convex combination of columns violates it.
+    """
+    best = np.argsort(-G.min(axis=1))[:tries]
+    for a in best:
+        ga = G[a]
+        d = ga[None, :] - G                       # value t d + G[b], t in [0, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = (thr - G) / np.where(d != 0, d, 1.0)
+        lo = np.maximum(0.0, np.where(d > 0, ratio, -np.inf).max(axis=1))
+        hi = np.minimum(1.0, np.where(d < 0, ratio, np.inf).min(axis=1))
+        t = np.clip(0.5 * (lo + hi), 0.0, 1.0)
+        val = (t[:, None] * ga[None, :] + (1.0 - t[:, None]) * G).min(axis=1)
+        if np.any(val > thr):                      # the certificate is this value itself
+            return True
+    return False
 
 
 def _segment_ok_host(G: np.ndarray, thr: float) -> bool:
