@@ -349,13 +349,11 @@ def _run_compute(args: argparse.Namespace) -> int:
 
 def _render(obj, result, path, views, dpi, title):
     try:
-        from .plot import render_png
-    except ImportError as exc:  # pragma: no cover - matplotlib missing
-        raise CLIError(f"--png needs matplotlib: pip install \"icr-jax[plot]\" ({exc})") from None
-    try:
         import matplotlib  # noqa: F401
-    except ImportError:  # pragma: no cover
-        raise CLIError("--png needs matplotlib: pip install \"icr-jax[plot]\"") from None
+    except ImportError:  # pragma: no cover - matplotlib missing
+        raise CLIError("drawing a PNG needs matplotlib: pip install \"icr-jax[plot]\"") from None
+    from .plot import render_png
+
     render_png(obj, result, path, views=views, dpi=dpi, title=title)
 
 

@@ -166,6 +166,28 @@ def _visible(P, faces, pts, d, eps):
     return out
 
 
+def _camera_axes(elev, azim):
+    """(right, up) unit vectors of the image plane for a camera at (elev, azim)."""
+    d = _view_dir(elev, azim)
+    up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
+    right = np.cross(up, d)
+    right /= np.linalg.norm(right)
+    return right, np.cross(d, right)
+
+
+def _panel_height(P, views):
+    """Panel height / width that fits the mesh's bounding box in every view (0.6 .. 1)."""
+    lo, hi = P.min(0), P.max(0)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    ratio = 0.0
+    for elev, azim in views:
+        right, up = _camera_axes(elev, azim)
+        w = np.ptp(corners @ right)
+        h = np.ptp(corners @ up)
+        ratio = max(ratio, h / max(w, 1e-300))
+    return float(np.clip(ratio + 0.12, 0.6, 1.0))
+
+
 def _face_labels(faces, regions, S):
     """(F,) int: index of the first region holding all three vertices of each face, -1 if none."""
     lab = np.full(len(faces), -1, np.int64)
@@ -190,10 +212,7 @@ def _draw_3d(fig, ax_rect, obj, regions, grasp, colours, view, label, marker_sca
     ax.view_init(elev=elev, azim=azim)
 
     # Lambert shading with a light from the camera's upper left, the same for every view
-    up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
-    right = np.cross(up, d)
-    right /= np.linalg.norm(right)
-    up2 = np.cross(d, right)
+    right, up2 = _camera_axes(elev, azim)
     light = d + 0.45 * up2 - 0.35 * right
     light /= np.linalg.norm(light)
     fn = _outward_face_normals(P, faces, obj.normals)
@@ -215,6 +234,11 @@ def _draw_3d(fig, ax_rect, obj, regions, grasp, colours, view, label, marker_sca
     size = float(np.linalg.norm(P.max(0) - P.min(0)))
     eps = 1e-6 * size
     for n, r in enumerate(regions):
+        # dots for the region's vertices that no face painted in its colour covers (small
+        # regions, thin strips, and vertices shared with a region painted first)
+        covered = np.zeros(obj.num_points, bool)
+        covered[faces[lab == n].ravel()] = True
+        r = r[~covered[r]]
         if r.size == 0:
             continue
         vis = _visible(P, faces, P[r], d, eps)
@@ -327,7 +351,8 @@ def render_figure(obj, result, views: Sequence = ("front", "side", "top"), title
     rows = int(np.ceil(n_handles / ncol))
     legend_h = 0.15 + 0.25 * rows
     title_h = 0.45
-    H = panel_inches + legend_h + title_h
+    ph = pin if planar else panel_inches * _panel_height(obj.points, [v for _, v in resolved])
+    H = ph + legend_h + title_h
     fig = Figure(figsize=(W, H))
     FigureCanvasAgg(fig)
     fig.patch.set_facecolor("white")
@@ -382,8 +407,9 @@ def render_png(obj, result, path: Union[str, os.PathLike], views: Sequence = ("f
       colours: one matplotlib colour per region (default: a colour-blind friendly palette).
       marker_scale: multiplies marker sizes.
 
-    Each region's faces (all three vertices in the region) are painted in its colour and its
-    vertices dotted; seeds are large black-rimmed dots, drawn hollow and dashed when the
+    Each region's faces (all three vertices in the region) are painted in its colour (the first
+    region's colour where regions overlap), and its vertices on no such face are dotted; seeds
+    are large black-rimmed dots, drawn hollow and dashed when the
     surface hides them in that view.  Returns the path written.
     """
     fig = render_figure(obj, result, views=views, title=title, panel_inches=panel_inches,

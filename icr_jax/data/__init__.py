@@ -1,5 +1,6 @@
 """Bundled data: the paper's cup mesh (from icrcpp, GPL-3.0; see README.md here).
 
+>>> import icr_jax as icr
 >>> from icr_jax import data
 >>> obj = data.cup()                      # torque origin at the centre of mass
 >>> res = icr.compute_icr(obj, data.CUP_GRASP)
@@ -22,10 +23,11 @@ MODELS = ("cup.obj",)
 #: ``Frictional(mu=0.5, edges=8)``.  How it was chosen: 3000 random 4-vertex grasps
 #: (``numpy.random.default_rng(0).choice(2911, 4, replace=False)``) were ranked by their GWS
 #: insphere radius under Frictional(0.5, 8) with the centre of mass as origin; among the 50
-#: largest (radii 0.085-0.150), this one has the largest smallest region under the default
+#: largest (radii 0.089-0.150), this one has the largest smallest region under the default
 #: conditions (primitive test, InsphereTWS(0.75), connected growth: sizes 11, 17, 14, 10),
 #: so every finger's region is visible in a picture.  Its insphere radius is 0.128
-#: (rank 8 of 3000).  Fingers on the outside wall, the inside wall and the bottom.
+#: (rank 8 of 3000).  All four fingers touch the outer wall of the cup's body, two on each
+#: side of the handle's plane (y < 0: 573, 916; y > 0: 1152, 1551).
 CUP_GRASP = (573, 916, 1152, 1551)
 
 
