@@ -7,7 +7,9 @@ zone's facets, columns the vertex's primitive wrenches).
 * Roa-Suarez test (paper Sec. III-A, ``"roa"``): one search region per finger, the
   intersection of all its zones; s passes iff one primitive wrench lies strictly inside it.
 * LP test (paper Alg. 2): s passes zone z iff the value of the matrix game
-  min_{alpha in simplex} max_r (G alpha)_r is <= LP_THRESHOLD (1e-9).
+  min_{alpha in simplex} max_r (G alpha)_r is <= LP_THRESHOLD (1e-9).  Every alpha gives an
+  upper bound of that value and every mix y of rows the lower bound min_m (y^T G)_m, so
+  passes are certified by a column or a two-column segment, fails by a row or a two-row mix.
 
 The device decides what it can *certify* with a margin ``band`` that covers its own
 rounding (so float32 and float64 decide alike): a column or a two-column segment that is
@@ -62,13 +64,18 @@ def _pairs(M: int):
 
 
 def _segment_ok(G, thr):
-    """(C,): some segment between two columns lies <= thr on every row (G (C, M, R))."""
+    """(C,): a segment from the best column (least max over rows) to another one lies <= thr on
+    every row (G (C, M, R)).
+
+    Only the M - 1 segments through the best column are tried on the device (all M(M-1)/2 cost
+    4-8x more for few extra passes); the host tries every pair before it calls an LP solver.
+    """
     M = G.shape[1]
-    pi, pj = _pairs(M)
-    if pi.size == 0:
+    if M < 2:
         return jnp.zeros(G.shape[:1], bool)
-    c = G[:, pj]                        # (C, P, R) value at t = 0 (column j)
-    d = G[:, pi] - c                    # slope towards column i
+    best = jnp.argmin(G.max(axis=-1), axis=1)                    # (C,)
+    c = jnp.take_along_axis(G, best[:, None, None], axis=1)      # (C, 1, R) value at t = 0
+    d = G - c                                                    # (C, M, R) slope towards column m
     safe = jnp.where(d != 0, d, 1.0)
     ratio = (thr - c) / safe
     big = jnp.asarray(jnp.inf, G.dtype)
@@ -80,6 +87,28 @@ def _segment_ok(G, thr):
     return jnp.any((lo <= hi) & (val <= thr), axis=1)
 
 
+def _row_pair_fail(G, thr, tries=1):
+    """(C,): a mix of one of the ``tries`` best rows (largest min over columns) with some row
+    exceeds thr on every column.
+
+    Such a mix y is a dual certificate of failure (every convex combination of the columns
+    violates it); it decides most LP failures that no single row decides.  G (C, M, R).
+    """
+    rowmin = G.min(axis=1)                                       # (C, R)
+    _, best = lax.top_k(rowmin, tries)                           # (C, k)
+    ga = jnp.take_along_axis(G, best[:, None, :], axis=2)        # (C, M, k)
+    ga = jnp.moveaxis(ga, 2, 1)[..., None]                       # (C, k, M, 1)
+    Gb = G[:, None]                                              # (C, 1, M, R)
+    d = ga - Gb                                                  # value t d + G_b, t in [0, 1]
+    ratio = (thr - Gb) / jnp.where(d != 0, d, 1.0)
+    big = jnp.asarray(jnp.inf, G.dtype)
+    lo = jnp.maximum(0.0, jnp.max(jnp.where(d > 0, ratio, -big), axis=2))
+    hi = jnp.minimum(1.0, jnp.min(jnp.where(d < 0, ratio, big), axis=2))
+    t = jnp.clip(0.5 * (lo + hi), 0.0, 1.0)[:, :, None, :]
+    val = jnp.min(t * ga + (1.0 - t) * Gb, axis=2)               # (C, k, R): the certificate itself
+    return jnp.any(val > thr, axis=(1, 2))
+
+
 def _zone_flags(test, G, band):
     """Per-zone certificates from G (C, M, R): two (C,) flags (or colmax (C, M) for roa)."""
     if test == "primitive":
@@ -88,7 +117,8 @@ def _zone_flags(test, G, band):
     if test == "lp":
         thr_pass, thr_fail = LP_THRESHOLD - band, LP_THRESHOLD + band
         ok = jnp.any(G.max(axis=-1) <= thr_pass, axis=1) | _segment_ok(G, thr_pass)
-        return ok, jnp.any(G.min(axis=1) > thr_fail, axis=-1)
+        fail = jnp.any(G.min(axis=1) > thr_fail, axis=-1) | _row_pair_fail(G, thr_fail)
+        return ok, fail
     if test == "roa":
         return G.max(axis=-1), None
     raise ValueError(f"unknown test {test!r}")
