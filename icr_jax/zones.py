@@ -43,16 +43,17 @@ class SearchZones(NamedTuple):
         return self.e.shape[1], self.e.shape[2]
 
 
-def bucket(n: int, base: int = 16) -> int:
-    """Round a size up to base * 2^k / 4 steps (few distinct shapes, < 25% padding)."""
+def bucket(n: int, base: int = 32) -> int:
+    """Round a size up to the next of base, 1.5 base, 2 base, 3 base, 4 base, 6 base, ...
+
+    Every distinct capacity compiles the kernels anew (seconds each), so capacities come in
+    few sizes; the price is at most 50% padding.
+    """
     n = max(int(n), 1)
-    if n <= base:
-        return base
-    p = 1 << (n - 1).bit_length()
-    for q in (p // 2 + p // 8, p // 2 + p // 4, p // 2 + 3 * p // 8, p):
-        if q >= n:
-            return q
-    return p
+    q = base
+    while q < n:
+        q = q * 3 // 2 if (q & (q - 1)) == 0 else q * 4 // 3
+    return q
 
 
 def zone_lists(gws: GraspWrenchSpace, n_fingers: int) -> list:
