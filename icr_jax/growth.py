@@ -142,6 +142,9 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     def grow_lane(q, t, st, ov, f, ids, ok):
         return _lane_enqueue(q, t, st, ov, f + 1, nbr[ids].reshape(-1), jnp.repeat(ok, D), S, Q, C)
 
+    reload = jax.vmap(lambda q, t, st, ov, f1, cand: _lane_enqueue(q, t, st, ov, f1, cand, jnp.ones(D, bool),
+                                                                   S, Q, C))
+
     def cond(c):
         return jnp.any(c[0] < F)
 
@@ -154,19 +157,19 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
         head = jnp.minimum(head + C, tail)
         queue, tail, stamp, ovf = jax.vmap(grow_lane)(queue, tail, stamp, ovf, lane_f, ids, ok)
         overflow = overflow.at[lane_f].set(overflow[lane_f] | ovf)
-        # lanes whose problem is finished (or overflowed) take the next one from the pool
+        # lanes whose problem is finished (or overflowed) take the next one from the pool;
+        # the others get the sentinel seed, whose neighbours are all the sentinel: a no-op,
+        # so no lane-sized array is copied (that would cost O(L S) per step on big meshes)
         done = (lane_f < F) & ((head >= tail) | ovf)
         rank = jnp.cumsum(done, dtype=jnp.int32) - 1
         new_f = jnp.where(done, jnp.where(nxt + rank < F, nxt + rank, F), lane_f)
         nxt = nxt + jnp.sum(done, dtype=jnp.int32)
-        nq, nt, nst, novf = load(queue, stamp, new_f, seeds_p[new_f])
-        sel = done[:, None]
-        queue = jnp.where(sel, nq, queue)
-        stamp = jnp.where(sel, nst, stamp)
-        tail = jnp.where(done, jnp.where(new_f < F, nt, 0), tail)
+        seed_new = jnp.where(done, seeds_p[new_f], S)
         head = jnp.where(done, 0, head)
-        ovf = jnp.where(done, novf, ovf)
-        member = member.at[new_f, seeds_p[new_f]].set(True)
+        tail = jnp.where(done, 0, tail)
+        stamp = stamp.at[jnp.arange(L), seed_new].set(new_f + 1)
+        queue, tail, stamp, ovf = reload(queue, tail, stamp, ovf & ~done, new_f + 1, nbr[seed_new])
+        member = member.at[new_f, seed_new].set(True)
         lane_f = new_f
         return lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps + 1
 
