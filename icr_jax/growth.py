@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .inclusion import decide
+from .inclusion import decide, decide_lanes
 
 __all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
 
@@ -127,14 +127,16 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     bp = jnp.concatenate([band, jnp.zeros((1,), band.dtype)])
     ovp = jnp.concatenate([overrides, jnp.zeros((1, S + 1), overrides.dtype)])
 
-    def test_lane(q, h, t, f):
+    def take(q, h, t):
         ids = lax.dynamic_slice(q, (h,), (C,))
         valid = h + jnp.arange(C, dtype=jnp.int32) < t
-        ids = jnp.where(valid, ids, S)
-        passes, decided = decide(test, Ap[f], ep[f], W[ids], bp[f])
-        o = ovp[f, ids]
+        return jnp.where(valid, ids, S), valid
+
+    def test_lanes(queue, head, tail, lane_f):
+        ids, valid = jax.vmap(take)(queue, head, tail)              # (L, C)
+        passes, decided = decide_lanes(test, Ap[lane_f], ep[lane_f], W[ids], bp[lane_f])
+        o = ovp[lane_f[:, None], ids]
         unsure = valid & ~decided & (o == UNKNOWN)
-        # undecided vertices grow optimistically; the caller re-decides and reruns (module doc)
         guess = jnp.where(optimistic, passes | ~decided, passes)
         ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess)) & valid
         return ids, ok, unsure
@@ -150,7 +152,7 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
 
     def body(c):
         lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps = c
-        ids, ok, unsure = jax.vmap(test_lane)(queue, head, tail, lane_f)
+        ids, ok, unsure = test_lanes(queue, head, tail, lane_f)
         rows = lane_f[:, None]
         member = member.at[rows, ids].set(member[rows, ids] | ok)
         und = und.at[rows, ids].set(und[rows, ids] | unsure)

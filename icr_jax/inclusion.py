@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-__all__ = ["LP_THRESHOLD", "candidate_values", "decide",
+__all__ = ["LP_THRESHOLD", "decide", "decide_lanes",
            "decide_host", "band_for"]
 
 LP_THRESHOLD = 1e-9
@@ -44,16 +44,6 @@ def band_for(dtype, scale: float) -> float:
     return float(64.0 * np.finfo(np.dtype(dtype)).eps * scale)
 
 
-def candidate_values(A, e, Wc):
-    """G (C, M, R) for one zone's facets A (R, K), e (R) and candidates Wc (C, M, K).
-
-    Zones are processed one at a time (``decide`` maps over them) so that G stays
-    cache-sized; the facet axis R is last so its reductions are contiguous (both measured
-    2-3x faster on the CPU than one (C, Z, R, M) array).
-    """
-    return jnp.einsum("rk,cmk->cmr", A, Wc) + e
-
-
 @lru_cache(maxsize=None)
 def _pairs(M: int):
     p = list(itertools.combinations(range(M), 2))
@@ -65,7 +55,7 @@ def _pairs(M: int):
 
 def _segment_ok(G, thr):
     """(C,): a segment from the best column (least max over rows) to another one lies <= thr on
-    every row (G (C, M, R)).
+    every row.  G (C, M, R), thr (C,).
 
     Only the M - 1 segments through the best column are tried on the device (all M(M-1)/2 cost
     4-8x more for few extra passes); the host tries every pair before it calls an LP solver.
@@ -77,22 +67,22 @@ def _segment_ok(G, thr):
     c = jnp.take_along_axis(G, best[:, None, None], axis=1)      # (C, 1, R) value at t = 0
     d = G - c                                                    # (C, M, R) slope towards column m
     safe = jnp.where(d != 0, d, 1.0)
-    ratio = (thr - c) / safe
+    ratio = (thr[:, None, None] - c) / safe
     big = jnp.asarray(jnp.inf, G.dtype)
     hi = jnp.minimum(1.0, jnp.min(jnp.where(d > 0, ratio, big), axis=-1))
     lo = jnp.maximum(0.0, jnp.max(jnp.where(d < 0, ratio, -big), axis=-1))
     t = jnp.clip(0.5 * (lo + hi), 0.0, 1.0)
     # verify the point itself: the certificate is this value, not the interval arithmetic
     val = jnp.max(c + t[..., None] * d, axis=-1)
-    return jnp.any((lo <= hi) & (val <= thr), axis=1)
+    return jnp.any((lo <= hi) & (val <= thr[:, None]), axis=1)
 
 
 def _row_pair_fail(G, thr, tries=1):
     """(C,): a mix of one of the ``tries`` best rows (largest min over columns) with some row
-    exceeds thr on every column.
+    exceeds thr on every column.  G (C, M, R), thr (C,).
 
     Such a mix y is a dual certificate of failure (every convex combination of the columns
-    violates it); it decides most LP failures that no single row decides.  G (C, M, R).
+    violates it); it decides most LP failures that no single row decides.
     """
     rowmin = G.min(axis=1)                                       # (C, R)
     _, best = lax.top_k(rowmin, tries)                           # (C, k)
@@ -100,50 +90,81 @@ def _row_pair_fail(G, thr, tries=1):
     ga = jnp.moveaxis(ga, 2, 1)[..., None]                       # (C, k, M, 1)
     Gb = G[:, None]                                              # (C, 1, M, R)
     d = ga - Gb                                                  # value t d + G_b, t in [0, 1]
-    ratio = (thr - Gb) / jnp.where(d != 0, d, 1.0)
+    ratio = (thr[:, None, None, None] - Gb) / jnp.where(d != 0, d, 1.0)
     big = jnp.asarray(jnp.inf, G.dtype)
     lo = jnp.maximum(0.0, jnp.max(jnp.where(d > 0, ratio, -big), axis=2))
     hi = jnp.minimum(1.0, jnp.min(jnp.where(d < 0, ratio, big), axis=2))
     t = jnp.clip(0.5 * (lo + hi), 0.0, 1.0)[:, :, None, :]
     val = jnp.min(t * ga + (1.0 - t) * Gb, axis=2)               # (C, k, R): the certificate itself
-    return jnp.any(val > thr, axis=(1, 2))
+    return jnp.any(val > thr[:, None, None], axis=(1, 2))
 
 
-def _zone_flags(test, G, band):
-    """Per-zone certificates from G (C, M, R): two (C,) flags (or colmax (C, M) for roa)."""
-    if test == "primitive":
-        colmax = G.max(axis=-1)
-        return jnp.any(colmax <= -band, axis=1), jnp.any(colmax <= band, axis=1)
-    if test == "lp":
-        thr_pass, thr_fail = LP_THRESHOLD - band, LP_THRESHOLD + band
-        ok = jnp.any(G.max(axis=-1) <= thr_pass, axis=1) | _segment_ok(G, thr_pass)
-        fail = jnp.any(G.min(axis=1) > thr_fail, axis=-1) | _row_pair_fail(G, thr_fail)
-        return ok, fail
-    if test == "roa":
-        return G.max(axis=-1), None
-    raise ValueError(f"unknown test {test!r}")
+def _lp_zone(G, band, open_capacity):
+    """LP certificates of one zone for (L, C) candidates, G (L, C, M, R), band (L,).
+
+    Column and row certificates are cheap and decide most candidates; the segment and row-mix
+    certificates (several passes over G) run only on the first ``open_capacity`` candidates
+    that are still open, gathered from all lanes.  Open ones beyond that stay undecided (the
+    host decides them), so the capacity only trades device work against host work.
+    """
+    L, C, M, R = G.shape
+    thr_pass = jnp.broadcast_to((LP_THRESHOLD - band)[:, None], (L, C)).reshape(-1)
+    thr_fail = jnp.broadcast_to((LP_THRESHOLD + band)[:, None], (L, C)).reshape(-1)
+    Gf = G.reshape(L * C, M, R)
+    ok = jnp.any(Gf.max(axis=-1) <= thr_pass[:, None], axis=1)
+    fail = jnp.any(Gf.min(axis=1) > thr_fail[:, None], axis=-1)
+    k = min(int(open_capacity), L * C)
+    open_ = ~ok & ~fail
+    idx = jnp.nonzero(open_, size=k, fill_value=L * C)[0]
+    take = jnp.minimum(idx, L * C - 1)
+    Gk = Gf[take]
+    seg = _segment_ok(Gk, thr_pass[take])
+    mix = _row_pair_fail(Gk, thr_fail[take])
+    ok = ok.at[idx].set(ok[take] | seg, mode="drop")
+    fail = fail.at[idx].set(fail[take] | mix, mode="drop")
+    return ok.reshape(L, C), fail.reshape(L, C)
 
 
-def decide(test: str, A, e, Wc, band):
-    """Certified decisions for candidates Wc (C, M, K) of one finger with zones A (Z, R, K), e (Z, R).
+def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32):
+    """Certified decisions for L lanes of C candidates each, every lane with its own finger's zones.
 
-    Returns (passes, decided), each (C,) bool: ``passes`` is certain where ``decided``.
+    Args:
+      A: (L, Z, R, K), e: (L, Z, R) zones; Wc: (L, C, M, K) candidates' wrenches; band: (L,).
+    Returns:
+      (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
     """
-    def one(args):
-        a, ee = args
-        return _zone_flags(test, candidate_values(a, ee, Wc), band)
+    b3 = band[:, None, None]
 
-    f1, f2 = lax.map(one, (A, e))                              # (Z, C[, M])
+    def zone(args):
+        a, ee = args                                             # (L, R, K), (L, R)
+        G = jnp.einsum("lrk,lcmk->lcmr", a, Wc) + ee[:, None, None, :]
+        if test == "primitive":
+            colmax = G.max(axis=-1)
+            return jnp.any(colmax <= -b3, axis=2), jnp.any(colmax <= b3, axis=2)
+        if test == "lp":
+            return _lp_zone(G, band, open_capacity)
+        if test == "roa":
+            return G.max(axis=-1), None
+        raise ValueError(f"unknown test {test!r}")
+
+    f1, f2 = lax.map(zone, (jnp.moveaxis(A, 1, 0), jnp.moveaxis(e, 1, 0)))   # (Z, L, C[, M])
     if test == "primitive":   # ties (G = 0) pass
         sure = jnp.all(f1, axis=0)
         return sure, sure | ~jnp.all(f2, axis=0)
     if test == "lp":
         passes = jnp.all(f1, axis=0)
         return passes, passes | jnp.any(f2, axis=0)
-    colmax = f1.max(axis=0)                                    # roa: one intersected region
-    sure = jnp.any(colmax < -band, axis=-1)
-    return sure, sure | ~jnp.any(colmax < band, axis=-1)
+    colmax = f1.max(axis=0)                                      # roa: one intersected region
+    sure = jnp.any(colmax < -b3, axis=-1)
+    return sure, sure | ~jnp.any(colmax < b3, axis=-1)
+
+
+def decide(test: str, A, e, Wc, band):
+    """``decide_lanes`` for one finger: A (Z, R, K), e (Z, R), Wc (C, M, K) -> two (C,) flags."""
+    band = jnp.reshape(jnp.asarray(band, A.dtype), (1,))
+    passes, decided = decide_lanes(test, A[None], e[None], Wc[None], band, open_capacity=Wc.shape[0])
+    return passes[0], decided[0]
 
 
 # ----------------------------------------------------------------------------- host, float64
