@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from functools import partial
+from functools import lru_cache, partial
 from typing import NamedTuple, Optional
 
 import jax
@@ -19,7 +19,7 @@ import numpy as np
 
 from . import growth as _growth
 from .contact import ContactModel
-from .errors import ICRError, InvalidGraspError
+from .errors import ICRError, InvalidGraspError, InvalidOptionError
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
                   default_tws, device_tables, float_dtype, prepare_grasp, raise_for, resolve_on_host)
 from .mesh import GraspObject
@@ -119,8 +119,8 @@ def _cpu_count():
 def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
                       tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
-                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 32, throw: bool = False,
-                      dtype=None) -> BatchResult:
+                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 16, throw: bool = False,
+                      dtype=None, devices: Optional[int] = None) -> BatchResult:
     """Independent contact regions of many grasps at once.
 
     Args:
@@ -132,6 +132,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
       lanes: finger problems grown side by side in the kernel (growth.grow_many).
       throw: raise the first non-OK grasp's ICRError instead of reporting it.
       dtype: device dtype (float32 default, or float64); the regions are the same either way.
+      devices: JAX devices to spread the finger problems over (default: all local devices;
+        e.g. several GPUs, or CPU devices made with XLA_FLAGS=--xla_force_host_platform_device_count).
     Returns:
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
@@ -163,7 +165,11 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     for i, p in enumerate(preps):
         if p.status == Status.OK:
             groups.setdefault(p.zones.capacity, []).append(i)
-    runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk)
+    if devices is None:
+        devices = jax.local_device_count()
+    if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
+        raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
+    runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices))
     for (Z, R), idx in sorted(groups.items()):
         for s0 in range(0, len(idx), batch_size):
             sub = idx[s0:s0 + batch_size]
@@ -191,13 +197,20 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
 _seen_shapes: set = set()
 
 
+@lru_cache(maxsize=None)
+def _pmapped_grow(test, lanes, queue_capacity, chunk):
+    """grow_many mapped over devices: W and nbr replicated, the problem arrays split."""
+    f = partial(_growth._grow_many, test=test, lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
+    return jax.pmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, None))
+
+
 class _Runner:
     """Runs sub-batches of prepared grasps through the kernels, re-deciding on the host."""
 
-    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk):
+    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, devices=1):
         self.test, self.explore, self.strategy = test, explore, strategy
         self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
-        self.lanes, self.chunk = lanes, chunk
+        self.lanes, self.chunk, self.devices = lanes, chunk, devices
         self.Q = min(S, 2048)
         self.t_kernel = self.t_host = self.t_compile = 0.0
 
@@ -207,10 +220,7 @@ class _Runner:
         t0 = time.perf_counter()
         if self.explore == "connected" and self.strategy == "frontier":
             while True:
-                g = _growth.grow_many(self.Wd, self.nbd, jnp.asarray(seeds), jnp.asarray(A, self.dtype),
-                                      jnp.asarray(e, self.dtype), jnp.asarray(overrides),
-                                      jnp.asarray(band, self.dtype), test=self.test, lanes=self.lanes,
-                                      queue_capacity=self.Q, chunk=self.chunk, optimistic=optimistic)
+                g = self._grow(seeds, A, e, overrides, band, optimistic)
                 if not bool(np.any(g.overflow)):
                     ok, und = np.array(g.member), np.array(g.undecided)
                     break
@@ -228,10 +238,23 @@ class _Runner:
             self.t_compile += dt
         return ok, und
 
+    def _grow(self, seeds, A, e, overrides, band, optimistic):
+        args = (jnp.asarray(seeds), jnp.asarray(A, self.dtype), jnp.asarray(e, self.dtype),
+                jnp.asarray(overrides), jnp.asarray(band, self.dtype))
+        D = self.devices
+        if D <= 1:
+            return _growth.grow_many(self.Wd, self.nbd, *args, test=self.test, lanes=self.lanes,
+                                     queue_capacity=self.Q, chunk=self.chunk, optimistic=optimistic)
+        # one pool of problems per device (run() makes F a multiple of D)
+        split = [a.reshape((D, a.shape[0] // D) + a.shape[1:]) for a in args]
+        g = _pmapped_grow(self.test, self.lanes, self.Q, self.chunk)(
+            self.Wd, self.nbd, *split, jnp.asarray(optimistic, bool))
+        return _growth.Growth(*(x.reshape((-1,) + x.shape[2:]) for x in g[:3]), g.steps.max())
+
     def run(self, preps, batch_size, W64, wscale):
         """Region masks (b, N, S) of up to ``batch_size`` prepared OK grasps, and per-grasp counts."""
         b, N, S = len(preps), self.N, self.S
-        F = batch_size * N
+        F = -(-batch_size * N // self.devices) * self.devices
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
         Z, R = preps[0].zones.capacity
         K = preps[0].zones.A.shape[-1]

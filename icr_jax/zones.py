@@ -56,19 +56,42 @@ def bucket(n: int, base: int = 32) -> int:
     return q
 
 
-def zone_lists(gws: GraspWrenchSpace, n_fingers: int) -> list:
-    """Per finger, a list of (vertex point id, sorted facet ids) for each GWS vertex of that finger."""
+def _incidence(gws: GraspWrenchSpace, n_fingers: int):
+    """Vectorised facet-vertex incidence.
+
+    Returns (finger, zone, slot, facet) index arrays, one entry per (hull vertex, incident
+    facet) pair: the vertex's finger, its rank among that finger's hull vertices (zones are
+    ordered by point id), the facet's position in the zone's list, and the facet id; and the
+    per-finger zone counts.
+    """
     M = gws.num_columns
     H, K = gws.simplices.shape
     pid = gws.simplices.ravel()
     fid = np.repeat(np.arange(H), K)
     order = np.lexsort((fid, pid))
     pid, fid = pid[order], fid[order]
-    starts = np.searchsorted(pid, gws.vertices, side="left")
-    ends = np.searchsorted(pid, gws.vertices, side="right")
+    first = np.r_[True, pid[1:] != pid[:-1]]
+    start = np.flatnonzero(first)
+    slot = np.arange(pid.size) - np.repeat(start, np.diff(np.r_[start, pid.size]))
+    verts = pid[start]                                   # sorted hull vertex ids
+    finger_of_vert = verts // M
+    count = np.bincount(finger_of_vert, minlength=n_fingers)
+    zone_of_vert = np.arange(verts.size) - np.r_[0, np.cumsum(count)][finger_of_vert]
+    vi = np.cumsum(first) - 1                            # vertex index of every pair
+    return finger_of_vert[vi], zone_of_vert[vi], slot, fid, count, verts
+
+
+def zone_lists(gws: GraspWrenchSpace, n_fingers: int) -> list:
+    """Per finger, a list of (vertex point id, sorted facet ids) for each GWS vertex of that finger."""
+    fn, zn, _, fid, count, verts = _incidence(gws, n_fingers)
     out = [[] for _ in range(n_fingers)]
-    for v, s0, s1 in zip(gws.vertices, starts, ends):
-        out[int(v) // M].append((int(v), fid[s0:s1]))
+    M = gws.num_columns
+    for v in verts:
+        n = int(v) // M
+        out[n].append((int(v), None))
+    for n in range(n_fingers):
+        for z in range(len(out[n])):
+            out[n][z] = (out[n][z][0], fid[(fn == n) & (zn == z)])
     return out
 
 
@@ -82,10 +105,9 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
       n_fingers: N.
       capacity: (Z, R) to pad to; default (M, bucket(largest zone)).  Must fit.
     """
-    lists = zone_lists(gws, n_fingers)
-    K = gws.A.shape[1]
-    zmax = max((len(l) for l in lists), default=1)
-    rmax = max((len(f) for l in lists for _, f in l), default=1)
+    fn, zn, slot, fid, count, _ = _incidence(gws, n_fingers)
+    zmax = int(count.max(initial=1))
+    rmax = int(slot.max(initial=0)) + 1
     if capacity is None:
         Z, R = max(gws.num_columns, 1), bucket(rmax)
     else:
@@ -93,11 +115,8 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
         if zmax > Z or rmax > R:
             raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
     facets = np.full((n_fingers, Z, R), -1, dtype=np.int64)
-    for n, l in enumerate(lists):
-        for z, (_, f) in enumerate(l):
-            facets[n, z, :len(f)] = f
+    facets[fn, zn, slot] = fid
     valid = facets >= 0
     A = np.where(valid[..., None], gws.A[np.maximum(facets, 0)], 0.0)
     e = np.where(valid, eps[np.maximum(facets, 0)], PAD)
-    count = np.array([len(l) for l in lists], dtype=np.int64)
-    return SearchZones(A=A, e=e, count=count, facets=facets)
+    return SearchZones(A=A, e=e, count=count.astype(np.int64), facets=facets)
