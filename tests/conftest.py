@@ -16,6 +16,12 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
+import tempfile
+
+# One persistent compilation cache for the session, inherited by the subprocesses and notebook
+# kernels that tests start, so each kernel shape compiles once per test run (set before jax loads).
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="icr-jax-test-cache-"))
+
 import jax
 
 jax.config.update("jax_enable_x64", True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections import deque
 from typing import Optional, Sequence
 
@@ -128,7 +129,6 @@ def load(path, center=None) -> RefObject:
         origin = np.asarray(center, dtype=np.float64)
     rel = pts - origin
     lam = max(math.sqrt(float(x @ x)) for x in rel)
-    import os
     return RefObject(name=os.path.basename(str(path)), file_points=pts, normals=nrm, faces=faces,
                      neighbours=neighbour_lists(faces, len(pts)), origin=origin, points=rel, lam=lam)
 
@@ -191,12 +191,10 @@ def wrenches(obj: RefObject, contact: Contact) -> np.ndarray:
     W = np.empty((S, M, 6))
     for s in range(S):
         R = rotation_to(obj.normals[s])
-        p = obj.points[s]
-        for m in range(M):
-            f = R @ cols[m, :3]
-            tau = R @ np.array([0.0, 0.0, cols[m, 3]])
-            W[s, m, :3] = f
-            W[s, m, 3:] = (np.cross(p, f) + tau) / obj.lam
+        f = cols[:, :3] @ R.T                                   # (M, 3): rows R f_m
+        tau = np.outer(cols[:, 3], R @ np.array([0.0, 0.0, 1.0]))  # R (0, 0, tau_m)
+        W[s, :, :3] = f
+        W[s, :, 3:] = (np.cross(obj.points[s], f) + tau) / obj.lam
     W.setflags(write=False)
     cache[contact] = W
     return W
@@ -273,10 +271,15 @@ def primitive_pass(zone_list, A, eps, Ws) -> np.ndarray:
     Candidate passes iff for every zone some single column w has a_h.w + eps_h <= 0 on all
     the zone's facets h.
     """
-    ok = np.ones(len(Ws), dtype=bool)
+    C, M, K = Ws.shape
+    ok = np.ones(C, dtype=bool)
     for facets in zone_list:
-        G = np.einsum("rk,cmk->crm", A[facets], Ws) + eps[facets][None, :, None]   # (C, R, M)
-        ok &= np.any(np.all(G <= 0.0, axis=1), axis=1)
+        alive = np.flatnonzero(ok)          # a candidate that failed a zone has failed (AND)
+        if alive.size == 0:
+            break
+        G = Ws[alive].reshape(-1, K) @ A[facets].T + eps[facets][None, :]     # (alive*M, R)
+        col_in_zone = np.all(G <= 0.0, axis=1).reshape(len(alive), M)
+        ok[alive] = np.any(col_in_zone, axis=1)
     return ok
 
 
@@ -297,16 +300,22 @@ LP_STATS = {"solves": 0}
 
 
 def lp_pass(zone_list, A, eps, W, shortcut: bool = True) -> bool:
-    """Algorithm 2 for one candidate W (M, 6).
+    """Algorithm 2 for one candidate W (M, 6): passes iff every zone's LP value is <= 1e-9.
 
-    ``shortcut``: a zone for which one column is <= 0 on every facet is passed without a
-    solve.  This is exact: alpha = that column's unit vector gives z = 0, the minimum
-    possible under z >= 0.  With ``shortcut=False`` every zone is an LP.
+    ``shortcut`` decides a zone without a solve when a one-line certificate exists; both are
+    exact for the LP's value z* = min_alpha max(0, max_h (G alpha)_h):
+      * one column is <= 0 on every facet: alpha = that unit vector gives z = 0, so z* = 0;
+      * one facet is > 1e-9 on every column: (G alpha)_h >= min_m G_hm > 1e-9 for every
+        alpha in the simplex, so z* > 1e-9.
+    With ``shortcut=False`` every zone is an LP.
     """
     for facets in zone_list:
         G = A[facets] @ W.T + eps[facets][:, None]      # (R, M)
-        if shortcut and np.any(np.all(G <= 0.0, axis=0)):
-            continue
+        if shortcut:
+            if np.any(np.all(G <= 0.0, axis=0)):
+                continue
+            if np.any(np.all(G > LP_TOL, axis=1)):
+                return False
         LP_STATS["solves"] += 1
         if not lp_value(G) <= LP_TOL:
             return False

@@ -18,6 +18,14 @@ from conftest import (as_sets, icrcpp_contact, icrcpp_tws, model_path, ref_conta
 
 # ----------------------------------------------------------------------------- building blocks
 
+def test_reference_is_independent_of_icr_jax():
+    import ast
+    tree = ast.parse(open(ref.__file__).read())
+    mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    assert not any(m.split(".")[0] == "icr_jax" for m in mods), mods
+
+
 def test_parser_and_graph_against_file_metadata(shared):
     for name in ("cup", "Fish_5k", "sphere"):
         d = ref_json(f"icrcpp_{name}.json")["conditions"]
@@ -84,6 +92,34 @@ def test_wrench_definition_spot_check(shared):
     # every edge makes angle atan(mu) with the normal
     cosines = W[s, 1:7, :3] @ n
     assert np.allclose(cosines, math.cos(math.atan(0.8)))
+
+
+def test_lp_shortcuts_agree_with_linprog():
+    """The reference's one-line LP certificates decide exactly as HiGHS does."""
+    rng = np.random.default_rng(3)
+    decided = {"pass": 0, "fail": 0, "solve": 0}
+    for _ in range(300):
+        R, M = rng.integers(1, 9), rng.integers(1, 7)
+        G = rng.normal(size=(R, M)) + rng.uniform(-1.5, 1.5)
+        lp = ref.lp_value(G) <= ref.LP_TOL
+        col = np.any(np.all(G <= 0.0, axis=0))
+        row = np.any(np.all(G > ref.LP_TOL, axis=1))
+        assert not (col and row)
+        if col:
+            decided["pass"] += 1
+            assert lp
+        elif row:
+            decided["fail"] += 1
+            assert not lp
+        else:
+            decided["solve"] += 1
+        # the same through lp_pass on a zone made of those rows (A = rows of G, W = identity)
+        A = np.zeros((R, 6))
+        A[:, :M] = G
+        W = np.eye(6)[:M]
+        for sc in (True, False):
+            assert ref.lp_pass([np.arange(R)], A, np.zeros(R), W, shortcut=sc) == lp
+    assert min(decided.values()) > 20, decided
 
 
 # ----------------------------------------------------------------------------- the Fish example

@@ -62,8 +62,6 @@ def test_icrcpp_reference_file(shared, model):
             diff = region_diff(res.regions, e["regions"])
             if diff:
                 bad.append(f"{tag}: {diff}")
-            if not math.isclose(res.insphere_radius, e["gws_insphere_radius"], rel_tol=1e-8):
-                bad.append(f"{tag}: insphere radius {res.insphere_radius!r} vs {e['gws_insphere_radius']!r}")
         elif e["status"] == "tws_not_contained":
             n_tws += 1
             res = icr.compute_icr(obj, e["centerpoints"], contact=contact, tws=tws, throw=False)
@@ -79,3 +77,29 @@ def test_icrcpp_reference_file(shared, model):
             bad.append(f"{tag}: unexpected reference status {e['status']}")
     assert n_ok > 600
     assert not bad, f"{len(bad)} of {n_ok + n_tws} entries disagree:\n" + "\n".join(bad[:40])
+
+
+@pytest.mark.parametrize("model", ["cup", "Fish_5k", "sphere"])
+def test_icrcpp_insphere_radius(shared, model):
+    """The GWS insphere radius min_h b_h of every entry, against icrcpp's (Qhull 2011, "Q0 Qt").
+
+    Independent numpy re-derivations (tests/reference.py) agree with the file to 1e-9
+    relative or better; 1e-8 leaves room for a different Qhull version.  A deviation means
+    the wrenches differ from DESIGN.md's conventions (e.g. w = (R f, (p x R f + R tau) / lambda)).
+    """
+    data = ref_json(f"icrcpp_{model}.json")
+    obj = icr_obj(model, None)
+    bad, seen = [], 0
+    for e in data["grasps"]:
+        if e.get("gws_insphere_radius") is None:
+            continue
+        seen += 1
+        W = icr.primitive_wrenches(obj, icr_contact(icrcpp_contact(e)))
+        gws = icr.grasp_wrench_space(W[np.asarray(e["centerpoints"])])
+        want = e["gws_insphere_radius"]
+        if not math.isclose(gws.insphere_radius, want, rel_tol=1e-8):
+            bad.append(f"{model} set={e['set']} #{e['grasp_index']} {e['contact_type']} L={e['L']} mu={e['mu']} "
+                       f"mu_t={e['mu_t']} grasp={e['centerpoints']}: {gws.insphere_radius!r} vs {want!r} "
+                       f"(rel {abs(gws.insphere_radius - want) / want:.2e})")
+    assert seen > 600
+    assert not bad, f"{len(bad)} of {seen} insphere radii disagree:\n" + "\n".join(bad[:20])
