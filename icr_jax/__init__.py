@@ -4,6 +4,7 @@ Pipeline (one module per stage): mesh -> wrenches -> gws, zones (host, Qhull) ->
 inclusion (jit) -> growth (jit) -> icr (results).  See DESIGN.md and README.md.
 """
 from .batch import BatchResult, compute_icr_batch, random_grasps
+from .cache import enable_compilation_cache
 from .contact import Frictional, Frictionless, SoftFinger
 from .errors import (CapacityError, HullError, ICRError, InvalidContactError, InvalidGraspError,
                      InvalidMeshError, InvalidOptionError, InvalidTaskError, NotForceClosureError,
@@ -20,6 +21,7 @@ from .wrenches import primitive_wrenches
 __version__ = "0.1.0"
 
 __all__ = [
+    "enable_compilation_cache",
     "load_object", "from_trimesh", "from_arrays", "GraspObject",
     "Frictionless", "Frictional", "SoftFinger", "primitive_wrenches",
     "SphereTWS", "InsphereTWS", "DiscreteTWS", "ows_tws", "minkowski_tws",

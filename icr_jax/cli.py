@@ -443,6 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run 'icr-jax COMMAND --help' for a command's options. Exit status: 0 success, 1 error "
                "(one line on stderr), 2 usage error.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="do not keep compiled kernels in ~/.cache/icr_jax/jax (JAX's persistent "
+                        "compilation cache; later runs of the same shapes then start faster)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     sub.required = True
     for cmd in COMMANDS.values():
@@ -458,6 +461,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
     from .errors import ICRError
 
+    if not args.no_compile_cache:
+        from .cache import enable_compilation_cache
+        enable_compilation_cache()
     try:
         return int(args._run(args) or 0)
     except argparse.ArgumentTypeError as exc:  # a value checked after parsing (e.g. --views)
