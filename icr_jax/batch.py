@@ -126,7 +126,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     Args:
       obj, contact, tws, test, explore, strategy: as :func:`icr_jax.compute_icr`.
       grasps: (B, N) vertex ids, one grasp per row.
-      batch_size: grasps per kernel call (the vmapped axis); the last call is padded.
+      batch_size: grasps per kernel call; the last call is padded.  Lowered automatically so
+        that the per-call (grasps x fingers x vertices) masks stay under 2^26 entries on big meshes.
       threads: host threads for Qhull (default: the CPUs available, at most 8).
       chunk: vertices per finger tested per growth step.
       lanes: finger problems grown side by side in the kernel (growth.grow_many).
@@ -141,6 +142,9 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     contact = default_contact() if contact is None else contact
     tws = default_tws() if tws is None else tws
     check_options(contact, tws, test, explore, strategy, obj)
+    for name, v in (("batch_size", batch_size), ("lanes", lanes), ("chunk", chunk)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
     if strategy == "auto":
         strategy = "frontier" if explore == "connected" else "dense"
     dtype = float_dtype(dtype)
@@ -171,6 +175,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
     runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices))
     for (Z, R), idx in sorted(groups.items()):
+        # per call the kernel holds (batch_size * N, S) masks and overrides: bound them
+        batch_size = max(1, min(int(batch_size), (1 << 26) // (N * (S + 1))))
         for s0 in range(0, len(idx), batch_size):
             sub = idx[s0:s0 + batch_size]
             ok, stats = runner.run([preps[i] for i in sub], batch_size, W64, wscale)
