@@ -232,7 +232,9 @@ def test_invalid_options():
 
 def test_lp_certificates_agree_with_highs():
     """The device's certified LP decisions never contradict HiGHS (random zones and wrenches)."""
+    import jax
     import jax.numpy as jnp
+    decide_lp = jax.jit(lambda A, e, W, b: inclusion.decide("lp", A, e, W, b))
     rng = np.random.default_rng(1)
     R, M, K = 40, 9, 6
     agree = decided = 0
@@ -243,7 +245,7 @@ def test_lp_certificates_agree_with_highs():
         W = rng.normal(scale=0.5, size=(M, K))
         G = A[0] @ W.T + e[0][:, None]
         truth = inclusion.lp_value(G) <= inclusion.LP_THRESHOLD
-        p, d = inclusion.decide("lp", jnp.asarray(A), jnp.asarray(e), jnp.asarray(W[None]), 1e-12)
+        p, d = decide_lp(jnp.asarray(A), jnp.asarray(e), jnp.asarray(W[None]), 1e-12)
         if bool(d[0]):
             decided += 1
             agree += bool(p[0]) == truth
