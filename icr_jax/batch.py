@@ -119,7 +119,7 @@ def _cpu_count():
 def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
                       tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
-                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 16, throw: bool = False,
+                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 8, throw: bool = False,
                       dtype=None, devices: Optional[int] = None) -> BatchResult:
     """Independent contact regions of many grasps at once.
 
