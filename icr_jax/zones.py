@@ -116,7 +116,9 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
             raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
     facets = np.full((n_fingers, Z, R), -1, dtype=np.int64)
     facets[fn, zn, slot] = fid
-    valid = facets >= 0
-    A = np.where(valid[..., None], gws.A[np.maximum(facets, 0)], 0.0)
-    e = np.where(valid, eps[np.maximum(facets, 0)], PAD)
+    # scatter the real rows into padded arrays (cheaper than gathering and masking everything)
+    A = np.zeros((n_fingers, Z, R, gws.A.shape[1]))
+    A[fn, zn, slot] = gws.A[fid]
+    e = np.full((n_fingers, Z, R), PAD)
+    e[fn, zn, slot] = eps[fid]
     return SearchZones(A=A, e=e, count=count.astype(np.int64), facets=facets)
