@@ -80,7 +80,11 @@ class BatchResult(NamedTuple):
 
 
 def _check_grasps(obj, grasps):
-    g = np.asarray(grasps)
+    try:
+        g = np.asarray(grasps)
+    except Exception:  # ragged rows
+        raise InvalidGraspError(f"grasps must be a (B, N) array of vertex ids (rows of equal length), "
+                                f"got {grasps!r:.200}") from None
     if g.ndim != 2 or g.shape[0] == 0 or g.shape[1] == 0:
         raise InvalidGraspError(f"grasps must have shape (B, N), got {g.shape}")
     return g
@@ -281,6 +285,9 @@ class _Runner:
         ok = np.zeros((F, S), bool)
         for attempt in range(MAX_RUNS):
             # only problems with open decisions run again; the others keep their masks
+            if attempt == 0:  # to the device once per sub-batch, not once per rerun
+                A, e, band = (jnp.asarray(A, self.dtype), jnp.asarray(e, self.dtype),
+                              jnp.asarray(band, self.dtype))
             new_ok, und = self._kernel(np.where(run, seeds, S).astype(np.int32), A, e, overrides, band,
                                        optimistic=attempt >= PESSIMISTIC_RUNS)
             ok[run] = new_ok[run]
@@ -288,12 +295,16 @@ class _Runner:
             if not und.any():
                 break
             t0 = time.perf_counter()
+            optimistic = attempt >= PESSIMISTIC_RUNS
+            changed = np.zeros(F, bool)
             for f in np.unique(np.nonzero(und)[0]):
                 j, n = divmod(int(f), N)
                 pairs = [(n, int(s)) for s in np.flatnonzero(und[f])]
                 decided, k = resolve_on_host(self.test, W64, preps[j].zones, pairs)
                 for _, s, passes in decided:
                     overrides[f, s] = _growth.PASS if passes else _growth.FAIL
+                    # a problem needs another run only where the host contradicts the run's guess
+                    changed[f] |= passes != optimistic
                 host[j] += len(decided)
                 lp[j] += k
             self.t_host += time.perf_counter() - t0
@@ -301,7 +312,9 @@ class _Runner:
                 o = overrides[:, :S]
                 ok = np.where(o == _growth.PASS, True, np.where(o == _growth.FAIL, False, ok))
                 break
-            run = und.any(axis=1)
+            run = changed
+            if not run.any():
+                break
         else:  # pragma: no cover - the optimistic run makes the next one exact (growth.py)
             raise RuntimeError("growth did not settle after host re-decisions")
         ok = ok[:b * N]
@@ -334,6 +347,11 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     from .tws import epsilon
 
     contact = default_contact() if contact is None else contact
+    check_options(contact, tws if tws is not None else default_tws(), "primitive", "connected", "auto", obj)
+    if not isinstance(obj, GraspObject):
+        check_grasp(obj, ())  # raises InvalidMeshError naming the type
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InvalidOptionError(f"seed must be an integer >= 0, got {seed!r}")
     S = obj.num_points
     if not (isinstance(n_fingers, (int, np.integer)) and 1 <= n_fingers <= S):
         raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")

@@ -11,7 +11,8 @@ import numpy as np
 
 from . import growth as _growth
 from .contact import ContactModel, Frictional, Frictionless, SoftFinger
-from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError, InvalidOptionError,
+from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError, InvalidMeshError,
+                     InvalidOptionError,
                      InvalidTaskError, NotForceClosureError, TWSNotContainedError)
 from .gws import GraspWrenchSpace, grasp_wrench_space
 from .inclusion import TESTS, band_for, decide_host
@@ -44,6 +45,8 @@ def default_tws() -> InsphereTWS:
 
 def check_grasp(obj: GraspObject, grasp) -> np.ndarray:
     """The grasp as an int64 array (N,), or InvalidGraspError naming the problem."""
+    if not isinstance(obj, GraspObject):
+        raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
     if isinstance(grasp, (str, bytes)):
         raise InvalidGraspError(f"a grasp is a sequence of vertex ids, got {grasp!r}")
     try:
@@ -69,6 +72,8 @@ def check_grasp(obj: GraspObject, grasp) -> np.ndarray:
 
 
 def check_options(contact, tws, test, explore, strategy="auto", obj: Optional[GraspObject] = None):
+    if obj is not None and not isinstance(obj, GraspObject):
+        raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
     if not isinstance(contact, (Frictionless, Frictional, SoftFinger)):
         raise InvalidContactError(f"contact must be Frictionless(), Frictional(...) or SoftFinger(...), got {contact!r}")
     if not isinstance(tws, (SphereTWS, InsphereTWS, DiscreteTWS)):
@@ -150,6 +155,10 @@ def float_dtype(dtype=None):
     Decisions do not depend on it: values within the rounding band of 0 are re-decided on the
     host in float64, so float32 (twice the SIMD width on a CPU) is the default.
     """
+    try:
+        jnp.dtype(dtype)
+    except TypeError:
+        raise InvalidOptionError(f"dtype must be float32 or float64, got {dtype!r}") from None
     if dtype is None or jnp.dtype(dtype) == jnp.float32:
         return jnp.dtype(jnp.float32)
     if jnp.dtype(dtype) == jnp.float64:
@@ -236,9 +245,10 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
     t_kernel = t_host = 0.0
     n_host = n_lp = 0
     for attempt in range(MAX_RUNS):
+        optimistic = attempt >= PESSIMISTIC_RUNS
         t0 = time.perf_counter()
         ok, und = _grow(test, explore, strategy, Wd, nbd, seeds, A, e, jnp.asarray(overrides), band, S, Q, chunk,
-                        optimistic=attempt >= PESSIMISTIC_RUNS)
+                        optimistic=optimistic)
         t_kernel += time.perf_counter() - t0
         if not und.any():
             break
@@ -252,6 +262,10 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
         t_host += time.perf_counter() - t0
         if explore == "all" or strategy == "dense":
             ok = np.where(overrides[:, :S] == _growth.PASS, True, np.where(overrides[:, :S] == _growth.FAIL, False, ok))
+            break
+        # the run treated undecided vertices as passing (optimistic) or failing: if the host
+        # agrees on all of them, that run's regions are already exact
+        if all(passes == optimistic for _, _, passes in decided):
             break
     else:  # pragma: no cover - two runs always suffice (see growth.py)
         raise RuntimeError("growth did not settle after host re-decisions")
