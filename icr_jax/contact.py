@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Union
 
 import numpy as np
@@ -24,14 +25,31 @@ from .errors import InvalidContactError
 __all__ = ["Frictionless", "Frictional", "SoftFinger", "ContactModel"]
 
 
+#: Largest number of cone edges accepted (a hull of N (L + 1) wrenches in 6-D is already
+#: far beyond any practical size there; the check keeps a typo from allocating S x L wrenches).
+MAX_EDGES = 1024
+
+
+def _real(name, x, ok, want):
+    """``x`` as a float if it is a real number (not a bool) satisfying ``ok``, else InvalidContactError."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
+        raise InvalidContactError(f"{name} must be {want}, got {x!r}")
+    v = float(x)
+    if not (math.isfinite(v) and ok(v)):
+        raise InvalidContactError(f"{name} must be {want}, got {x!r}")
+    return v
+
+
 def _check_force(force):
-    if not (isinstance(force, (int, float)) and math.isfinite(force) and force > 0):
-        raise InvalidContactError(f"force must be a finite number > 0, got {force!r}")
+    return _real("force", force, lambda v: v > 0, "a finite number > 0")
 
 
 def _check_mu(name, mu):
-    if not (isinstance(mu, (int, float)) and math.isfinite(mu) and mu >= 0):
-        raise InvalidContactError(f"{name} must be a finite number >= 0, got {mu!r}")
+    return _real(name, mu, lambda v: v >= 0, "a finite number >= 0")
+
+
+def _set(obj, field, value):
+    object.__setattr__(obj, field, value)  # normalise numpy scalars to plain Python numbers (JSON, repr)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +59,7 @@ class Frictionless:
     force: float = 1.0
 
     def __post_init__(self):
-        _check_force(self.force)
+        _set(self, "force", _check_force(self.force))
 
     @property
     def kind(self) -> str:
@@ -77,10 +95,15 @@ class Frictional:
     centre_wrench: bool = True
 
     def __post_init__(self):
-        _check_mu("mu", self.mu)
-        _check_force(self.force)
-        if isinstance(self.edges, bool) or not isinstance(self.edges, (int, np.integer)) or self.edges < 3:
-            raise InvalidContactError(f"edges must be an integer >= 3, got {self.edges!r}")
+        _set(self, "mu", _check_mu("mu", self.mu))
+        _set(self, "force", _check_force(self.force))
+        e = self.edges
+        if isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, np.integer)) or not 3 <= e <= MAX_EDGES:
+            raise InvalidContactError(f"edges must be an integer in 3..{MAX_EDGES}, got {e!r}")
+        _set(self, "edges", int(e))
+        if not isinstance(self.centre_wrench, (bool, np.bool_)):
+            raise InvalidContactError(f"centre_wrench must be True or False, got {self.centre_wrench!r}")
+        _set(self, "centre_wrench", bool(self.centre_wrench))
 
     @property
     def kind(self) -> str:
@@ -127,7 +150,7 @@ class SoftFinger(Frictional):
 
     def __post_init__(self):
         super().__post_init__()
-        _check_mu("mu_t", self.mu_t)
+        _set(self, "mu_t", _check_mu("mu_t", self.mu_t))
 
     @property
     def kind(self) -> str:

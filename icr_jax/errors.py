@@ -62,3 +62,7 @@ class CapacityError(ICRError):
 
 class InvalidOptionError(ICRError):
     """An option has an unknown value (e.g. test="lps")."""
+
+
+class SweepError(ICRError):
+    """A sweep folder holds a sweep with other arguments, or files that cannot be read (icr_jax.sweep)."""

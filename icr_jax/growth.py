@@ -23,6 +23,7 @@ vertices, all decided, and is exact.  Callers do up to two pessimistic runs, the
 """
 from __future__ import annotations
 
+import numbers
 from functools import partial
 from typing import NamedTuple
 
@@ -30,6 +31,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from .errors import InvalidOptionError
 from .inclusion import decide, decide_lanes
 
 __all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
@@ -99,6 +101,10 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
     Returns:
       Growth with member/undecided (F, S) and overflow (F,).
     """
+    for name, v in (("lanes", lanes), ("queue_capacity", queue_capacity), ("chunk", chunk)):
+        # a zero chunk would never advance a queue (a hang); zero lanes would grow nothing
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
+            raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
     return _grow_many(W, nbr, seeds, A, e, overrides, band, jnp.asarray(optimistic, bool), test=test,
                       lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
 
@@ -211,10 +217,19 @@ def decide_all(W, A, e, overrides, band, *, test, chunk=64):
     Wp = jnp.concatenate([W, jnp.zeros((n_chunks * chunk - S,) + W.shape[1:], W.dtype)], axis=0)
     Wc = Wp.reshape((n_chunks, chunk) + W.shape[1:])
 
-    def problem(args):
+    def full(args):
         a, ee, b = args
         passes, decided = lax.map(lambda wc: decide(test, a, ee, wc, b), Wc)
         return passes.reshape(-1)[:S], decided.reshape(-1)[:S]
+
+    def empty(args):
+        # every zone is padding (a batch's padding problem, or a finger with no GWS vertex):
+        # padded zones pass every vertex, so the full test gives all-pass, all-decided (checked
+        # in tests/test_big.py); skipping it spares S / chunk steps per padding problem
+        return jnp.ones((S,), bool), jnp.ones((S,), bool)
+
+    def problem(args):
+        return lax.cond(jnp.all(args[1] < -1e29), empty, full, args)
 
     passes, decided = lax.map(problem, (A, e, band))
     o = overrides[:, :S]

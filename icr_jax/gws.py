@@ -62,14 +62,25 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
     Raises:
       HullError: the wrenches span fewer than K dimensions, or every attempt failed.
     """
-    gw = np.asarray(grasp_wrenches, dtype=np.float64)
+    try:
+        raw = np.asarray(grasp_wrenches)
+        if raw.dtype.kind not in "iuf":
+            raise TypeError(f"dtype {raw.dtype}")
+        gw = raw.astype(np.float64)
+    except (TypeError, ValueError) as exc:
+        raise HullError(f"the grasp's wrenches must be a real (N, M, K) array: {exc}") from None
+    if gw.ndim != 3:
+        raise HullError(f"the grasp's wrenches must have shape (N, M, K), got {gw.shape}")
     N, M, K = gw.shape
     pts = gw.reshape(N * M, K)
     if not np.all(np.isfinite(pts)):
         raise HullError("the grasp's wrenches contain non-finite values")
     # A flat point set has no interior: Qhull would fail or (joggled) return a sliver.
-    centred = pts - pts.mean(axis=0)
-    sv = np.linalg.svd(centred, compute_uv=False) if len(pts) > 1 else np.zeros(1)
+    centred = pts - pts.mean(axis=0) if len(pts) else pts
+    try:
+        sv = np.linalg.svd(centred, compute_uv=False) if len(pts) > 1 else np.zeros(1)
+    except np.linalg.LinAlgError as exc:  # pragma: no cover - LAPACK on extreme values
+        raise HullError(f"cannot measure the span of the grasp's wrenches: {exc}") from None
     rank = int((sv > 1e-12 * max(float(sv[0]), 1e-300)).sum()) if sv.size else 0
     if len(pts) <= K or rank < K:
         raise HullError(f"degenerate grasp wrench space: {len(pts)} wrenches spanning {rank} of {K} "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Union
 
 import numpy as np
@@ -25,8 +26,11 @@ class SphereTWS:
     radius: float
 
     def __post_init__(self):
-        if not (isinstance(self.radius, (int, float)) and math.isfinite(self.radius) and self.radius >= 0):
-            raise InvalidTaskError(f"SphereTWS radius must be a finite number >= 0, got {self.radius!r}")
+        r = self.radius
+        if (isinstance(r, (bool, np.bool_)) or not isinstance(r, numbers.Real) or not math.isfinite(float(r))
+                or float(r) < 0):
+            raise InvalidTaskError(f"SphereTWS radius must be a finite number >= 0, got {r!r}")
+        object.__setattr__(self, "radius", float(r))
 
     def describe(self) -> dict:
         return {"kind": "sphere", "radius": float(self.radius)}
@@ -39,8 +43,11 @@ class InsphereTWS:
     scale: float = 0.75
 
     def __post_init__(self):
-        if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale) and 0 <= self.scale <= 1):
-            raise InvalidTaskError(f"InsphereTWS scale must be in [0, 1], got {self.scale!r}")
+        c = self.scale
+        if (isinstance(c, (bool, np.bool_)) or not isinstance(c, numbers.Real) or not math.isfinite(float(c))
+                or not 0 <= float(c) <= 1):
+            raise InvalidTaskError(f"InsphereTWS scale must be a number in [0, 1], got {c!r}")
+        object.__setattr__(self, "scale", float(c))
 
     def describe(self) -> dict:
         return {"kind": "insphere", "scale": float(self.scale)}
@@ -53,7 +60,18 @@ class DiscreteTWS:
     wrenches: np.ndarray
 
     def __post_init__(self):
-        w = np.asarray(self.wrenches, dtype=np.float64)
+        if isinstance(self.wrenches, (str, bytes)) or self.wrenches is None:
+            raise InvalidTaskError(f"DiscreteTWS wrenches must be a (T, 6) or (T, 3) array, got {self.wrenches!r}")
+        try:
+            raw = np.asarray(self.wrenches)
+        except Exception as exc:  # ragged nested lists
+            raise InvalidTaskError(f"DiscreteTWS wrenches must be a rectangular (T, 6) or (T, 3) array: {exc}") from None
+        if raw.dtype.kind not in "iufO":
+            raise InvalidTaskError(f"DiscreteTWS wrenches must be real numbers, got dtype {raw.dtype}")
+        try:
+            w = raw.astype(np.float64)
+        except (TypeError, ValueError):
+            raise InvalidTaskError(f"DiscreteTWS wrenches must be real numbers, got {raw.dtype} values") from None
         if w.ndim != 2 or w.shape[0] == 0 or w.shape[1] not in (3, 6):
             raise InvalidTaskError(f"DiscreteTWS wrenches must have shape (T, 6) or (T, 3), got {w.shape}")
         if not np.all(np.isfinite(w)):

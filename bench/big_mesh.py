@@ -1,0 +1,200 @@
+"""Big meshes in bounded memory: compute_icr and compute_icr_batch on ~100k and ~1M vertices.
+
+The mesh is the paper's cup refined with ``trimesh.remesh.subdivide``: whole subdivisions
+while the count stays below the target, then the faces below a height threshold (found by
+bisection, so the mesh has exactly the target's order of vertices and a graded density: a
+fine bottom, a coarser top).  Normals: trimesh's vertex normals of the refined mesh, negated
+(as for any file without normals).  Torque origin: the centre of mass.
+
+Conditions: Frictional(mu=0.5, L=8, centre column), InsphereTWS(0.75), primitive test,
+connected growth, 4 fingers, grasps from ``icr.random_grasps(seed=0)``.
+
+Each size runs in its own subprocess, so its peak resident memory
+(``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is its own; the peak is also recorded after
+every stage (mesh, object, wrench table, first compute_icr, ...) to show where memory goes.
+Sizes up to 200k vertices also run explore="all" (the dense pass over every vertex).
+
+Run:  python bench/big_mesh.py              (100k and 1M vertices; a few minutes on 2 cores)
+      python bench/big_mesh.py --sizes 100000
+Writes bench/results/big_mesh.json (or --out FILE).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LIMIT_GIB = 8.0
+DENSE_MAX = 200_000     # sizes up to this also run explore="all" (every vertex tested)
+
+
+def peak_gib() -> float:
+    """Peak resident memory of this process so far (Linux: ru_maxrss is in KiB)."""
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kb / (1 << 20) if sys.platform != "darwin" else kb / (1 << 30)
+
+
+def refined_cup(target: int):
+    """The cup (icr_jax.data) refined to about ``target`` vertices (trimesh.Trimesh)."""
+    import numpy as np
+    import trimesh
+    from trimesh.remesh import subdivide
+
+    sys.path.insert(0, REPO)
+    from icr_jax import data
+
+    m = trimesh.load(data.path(), process=False, force="mesh")
+    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    while True:   # whole subdivisions: each adds one vertex per edge (about 1.5 x faces)
+        if len(v) + len(f) * 3 // 2 > target:
+            break
+        v, f = subdivide(v, f)
+    if len(v) < target:
+        z = v[f].mean(axis=1)[:, 2]
+        lo, hi = float(z.min()) - 1.0, float(z.max()) + 1.0
+        best = None
+        for _ in range(40):   # bisection on the height below which faces are subdivided
+            mid = 0.5 * (lo + hi)
+            idx = np.flatnonzero(z < mid)
+            n = len(subdivide(v, f, face_index=idx)[0]) if idx.size else len(v)
+            if n >= target:
+                best, hi = idx, mid
+                if n - target < max(target // 1000, 10):
+                    break
+            else:
+                lo = mid
+        if best is not None:
+            v, f = subdivide(v, f, face_index=best)
+    return trimesh.Trimesh(v, f, process=False)
+
+
+def worker(target: int, batch_count: int) -> dict:
+    sys.path.insert(0, REPO)
+    import numpy as np
+
+    rec = {"target": target, "stages": {}}
+
+    def stage(name, t0, **extra):
+        rec["stages"][name] = {"seconds": round(time.perf_counter() - t0, 3), "peak_rss_gib": round(peak_gib(), 3),
+                               **extra}
+
+    t0 = time.perf_counter()
+    mesh = refined_cup(target)
+    stage("mesh", t0, vertices=len(mesh.vertices), faces=len(mesh.faces))
+
+    import icr_jax as icr
+
+    t0 = time.perf_counter()
+    obj = icr.from_trimesh(mesh, center="mass", name=f"cup refined to {len(mesh.vertices)} vertices")
+    del mesh
+    stage("object", t0)
+    rec["num_vertices"] = obj.num_points
+    rec["num_faces"] = int(len(obj.faces))
+
+    contact = icr.Frictional(mu=0.5, edges=8)
+    tws = icr.InsphereTWS(0.75)
+    t0 = time.perf_counter()
+    from icr_jax.wrenches import wrench_table
+    wrench_table(obj, contact)
+    stage("wrench_table", t0)
+
+    t0 = time.perf_counter()
+    grasps = icr.random_grasps(obj, contact, n_fingers=4, count=1 + batch_count, seed=0)
+    stage("random_grasps", t0)
+
+    t0 = time.perf_counter()
+    r1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
+    stage("compute_icr_first", t0, sizes=r1.sizes.tolist(), timing_s={k: round(v, 3) for k, v in r1.timing_s.items()})
+    t0 = time.perf_counter()
+    r2 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
+    stage("compute_icr_again", t0, timing_s={k: round(v, 3) for k, v in r2.timing_s.items()})
+    assert [list(a) for a in r1.regions] == [list(a) for a in r2.regions]
+
+    t0 = time.perf_counter()
+    b = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
+    stage("compute_icr_batch_first", t0, count=batch_count, sizes=b.sizes.tolist(), status=b.status.tolist(),
+          timing_s={k: round(v, 3) for k, v in b.timing_s.items()})
+    t0 = time.perf_counter()
+    b2 = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
+    stage("compute_icr_batch_again", t0, timing_s={k: round(v, 3) for k, v in b2.timing_s.items()})
+    assert (b.masks == b2.masks).all()
+    # the batch agrees with single-grasp calls
+    one = icr.compute_icr(obj, grasps[1], contact=contact, tws=tws)
+    assert (one.masks == b.masks[0]).all()
+
+    if obj.num_points <= DENSE_MAX:
+        # explore="all" tests every vertex (the dense pass): bounded memory, time ~ S
+        t0 = time.perf_counter()
+        d1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws, explore="all")
+        stage("compute_icr_all_first", t0, sizes=d1.sizes.tolist())
+        t0 = time.perf_counter()
+        d2 = icr.compute_icr_batch(obj, grasps[:1], contact=contact, tws=tws, explore="all")
+        stage("compute_icr_batch_all_first", t0, sizes=d2.sizes.tolist())
+        assert (d2.masks[0] == d1.masks).all()
+
+    rec["peak_rss_gib"] = round(peak_gib(), 3)
+    rec["under_limit"] = rec["peak_rss_gib"] < LIMIT_GIB
+    rec["compute_icr_s"] = rec["stages"]["compute_icr_again"]["seconds"]
+    rec["compute_icr_first_s"] = rec["stages"]["compute_icr_first"]["seconds"]
+    rec["batch_s"] = rec["stages"]["compute_icr_batch_again"]["seconds"]
+    rec["batch_first_s"] = rec["stages"]["compute_icr_batch_first"]["seconds"]
+    return rec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
+    ap.add_argument("--batch", type=int, default=4, help="grasps in the compute_icr_batch call (default 4)")
+    ap.add_argument("--out", default=os.path.join(REPO, "bench", "results", "big_mesh.json"))
+    ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.worker:
+        print("RESULT " + json.dumps(worker(a.worker, a.batch)), flush=True)
+        return 0
+    runs = []
+    for n in a.sizes:
+        t0 = time.perf_counter()
+        p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", str(n), "--batch", str(a.batch)],
+                           capture_output=True, text=True, cwd=REPO)
+        wall = time.perf_counter() - t0
+        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+        if p.returncode != 0 or not line:
+            print(f"size {n}: worker failed (exit {p.returncode})\n{p.stderr[-3000:]}", file=sys.stderr)
+            runs.append({"target": n, "error": p.stderr[-3000:], "exit": p.returncode})
+            continue
+        rec = json.loads(line[-1][7:])
+        rec["process_wall_s"] = round(wall, 2)
+        runs.append(rec)
+        st = rec["stages"]
+        print(f"{rec['num_vertices']:>9} vertices, {rec['num_faces']:>9} faces: peak RSS {rec['peak_rss_gib']:.2f} GiB "
+              f"(limit {LIMIT_GIB:g}); mesh {st['mesh']['seconds']:.1f} s, object {st['object']['seconds']:.1f} s, "
+              f"wrenches {st['wrench_table']['seconds']:.1f} s; compute_icr {rec['compute_icr_s']:.2f} s "
+              f"(first call {rec['compute_icr_first_s']:.2f} s, sizes {st['compute_icr_first']['sizes']}); "
+              f"batch of {a.batch} {rec['batch_s']:.2f} s (first {rec['batch_first_s']:.2f} s)")
+        for name, s in st.items():
+            print(f"    {name:<26} {s['seconds']:8.2f} s   peak RSS so far {s['peak_rss_gib']:.2f} GiB")
+    payload = {
+        "what": "peak resident memory and time of compute_icr / compute_icr_batch on the cup refined to big sizes",
+        "conditions": {"contact": "Frictional(mu=0.5, edges=8, centre)", "tws": "InsphereTWS(0.75)",
+                       "test": "primitive", "explore": "connected", "fingers": 4, "seed": 0,
+                       "batch": a.batch, "dtype": "float32 (default)"},
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "limit_gib": LIMIT_GIB,
+        "runs": runs,
+    }
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+    with open(a.out, "w") as fh:
+        json.dump(payload, fh, indent=1)
+        fh.write("\n")
+    print(f"wrote {a.out}")
+    return 0 if all("error" not in r and r["under_limit"] for r in runs) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

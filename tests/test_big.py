@@ -1,0 +1,185 @@
+"""Big meshes in bounded memory, and static capacities that are detected and re-allocated.
+
+* A ~100k-vertex mesh (the cup refined, as in bench/big_mesh.py, which runs 1M) goes through
+  compute_icr and compute_icr_batch in a subprocess whose peak RSS (ru_maxrss) stays bounded.
+* Queue overflow: a tiny queue capacity makes the growth kernel report ``overflow``; the callers
+  re-allocate and rerun, and the final regions equal those of an ample capacity (never a
+  silently truncated region).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import icr_jax as icr
+from icr_jax import batch as batch_mod
+from icr_jax import data
+from icr_jax import growth
+from icr_jax import icr as core
+from icr_jax.wrenches import wrench_table
+
+REPO = Path(__file__).resolve().parent.parent
+
+BIG_SCRIPT = r"""
+import json, resource, sys, time
+sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[1] + "/bench")
+from big_mesh import refined_cup
+t0 = time.perf_counter()
+mesh = refined_cup(int(sys.argv[2]))
+import icr_jax as icr
+obj = icr.from_trimesh(mesh, center="mass")
+del mesh
+t_build = time.perf_counter() - t0
+contact = icr.Frictional(mu=0.5, edges=8)
+grasps = icr.random_grasps(obj, contact, n_fingers=4, count=3, seed=1)
+t0 = time.perf_counter()
+one = icr.compute_icr(obj, grasps[0], contact=contact)
+t_one = time.perf_counter() - t0
+t0 = time.perf_counter()
+b = icr.compute_icr_batch(obj, grasps, contact=contact)
+t_batch = time.perf_counter() - t0
+print("RESULT " + json.dumps({
+    "S": obj.num_points, "F": int(len(obj.faces)),
+    "peak_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
+    "sizes": one.sizes.tolist(), "batch_sizes": b.sizes.tolist(), "status": b.status.tolist(),
+    "same": bool((b.masks[0] == one.masks).all()),
+    "t_build": t_build, "t_one": t_one, "t_batch": t_batch}))
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="ru_maxrss units differ")
+def test_100k_vertices_bounded_memory():
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", BIG_SCRIPT, str(REPO), "100000"], cwd=REPO, env=env,
+                       capture_output=True, text=True, timeout=600)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and line, r.stderr[-3000:]
+    res = json.loads(line[-1][7:])
+    assert 100_000 <= res["S"] < 101_000
+    assert res["status"] == [0, 0, 0] and res["same"]
+    assert res["batch_sizes"][0] == res["sizes"] and min(res["sizes"]) >= 1
+    # measured 0.8 GiB (bench/results/big_mesh.json; 2.1 GiB at 1M): 3 GiB catches a blow-up
+    # (e.g. an (F, S) array per batch x S, or a dense pass) long before the 8 GiB budget
+    assert res["peak_gib"] < 3.0, res
+
+
+# ----------------------------------------------------------------------------- queue overflow
+
+@pytest.fixture(scope="module")
+def cup():
+    return data.cup()
+
+
+@pytest.fixture(scope="module")
+def ref(cup):
+    """The cup's default grasp and regions (queue capacity min(S, 2048): no overflow)."""
+    contact = icr.Frictional(mu=0.5, edges=8)
+    tws = icr.InsphereTWS(0.75)
+    res = icr.compute_icr(cup, data.CUP_GRASP, contact=contact, tws=tws)
+    assert res.sizes.min() >= 10
+    return contact, tws, res
+
+
+# kernels compile once per queue capacity: the tests below share Q = 16 -> 64 -> ... with
+# lanes = N = 4 and chunk = 8 (compute_icr's layout), so each capacity compiles once
+TINY_Q = 16
+
+
+def test_run_prepared_reallocates_a_tiny_queue(cup, ref, monkeypatch):
+    contact, tws, want = ref
+    prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), tws)
+    seen = []
+    real = growth.grow_connected
+
+    def spy(*a, **kw):
+        g = real(*a, **kw)
+        seen.append((kw["queue_capacity"], bool(np.any(g.overflow))))
+        return g
+
+    monkeypatch.setattr(growth, "grow_connected", spy)
+    masks = core.run_prepared(cup, contact, prep, "primitive", "connected", "frontier", core.float_dtype(None),
+                              queue_capacity=TINY_Q)[0]
+    assert seen[0] == (TINY_Q, True), seen            # the tiny queue overflowed ...
+    assert not seen[-1][1] and seen[-1][0] > TINY_Q    # ... and a larger one was allocated
+    caps = [q for q, _ in seen]
+    assert caps == sorted(caps)
+    np.testing.assert_array_equal(masks, want.masks)   # the final regions are exact
+
+
+def test_grow_many_flags_overflow_instead_of_truncating(cup, ref):
+    contact, tws, want = ref
+    prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), tws)
+    dtype = core.float_dtype(None)
+    Wd, nbd, wscale = core.device_tables(cup, contact, dtype)
+    N, S = len(prep.grasp), cup.num_points
+    args = (Wd, nbd, jnp.asarray(prep.grasp, jnp.int32), jnp.asarray(prep.zones.A, dtype),
+            jnp.asarray(prep.zones.e, dtype), jnp.zeros((N, S + 1), jnp.int8),
+            jnp.full((N,), core.decision_band(dtype, wscale, prep.eps), dtype))
+    small = growth.grow_many(*args, test="primitive", lanes=N, queue_capacity=TINY_Q, chunk=8)
+    ample = growth.grow_many(*args, test="primitive", lanes=N, queue_capacity=S, chunk=8)
+    over = np.asarray(small.overflow)
+    assert over.any() and not np.asarray(ample.overflow).any()
+    m_small, m_ample = np.asarray(small.member), np.asarray(ample.member)
+    # problems that did not overflow are complete; the overflowed ones are flagged (and partial)
+    np.testing.assert_array_equal(m_small[~over], m_ample[~over])
+    assert all(m_small[n].sum() < m_ample[n].sum() for n in np.flatnonzero(over))
+    # every seed is in its region, whatever the capacity
+    assert m_small[np.arange(N), prep.grasp].all()
+    if not np.asarray(ample.undecided).any():   # exact decisions: the ample run is final
+        np.testing.assert_array_equal(m_ample, want.masks)
+
+
+def test_batch_reallocates_a_tiny_queue(cup, ref, monkeypatch):
+    contact, tws, want = ref
+    init = batch_mod._Runner.__init__
+    runners = []
+
+    def tiny(self, *a, **kw):
+        init(self, *a, **kw)
+        self.Q = TINY_Q
+        runners.append(self)
+
+    monkeypatch.setattr(batch_mod._Runner, "__init__", tiny)
+    b = icr.compute_icr_batch(cup, [list(data.CUP_GRASP)], contact=contact, tws=tws, batch_size=1, lanes=4)
+    assert runners and runners[0].Q > TINY_Q, "the batch runner never grew its queue"
+    np.testing.assert_array_equal(b.masks[0], want.masks)
+
+
+@pytest.mark.parametrize("name, value", [("queue_capacity", 0), ("lanes", 0), ("chunk", 0), ("chunk", 1.5)])
+def test_grow_many_rejects_empty_capacities(cup, name, value):
+    Wd, nbd, _ = core.device_tables(cup, icr.Frictional(mu=0.5, edges=8), core.float_dtype(None))
+    kw = dict(test="primitive", lanes=1, queue_capacity=8, chunk=2)
+    kw[name] = value
+    with pytest.raises(icr.InvalidOptionError, match=name):
+        growth.grow_many(Wd, nbd, jnp.zeros(1, jnp.int32), jnp.zeros((1, 1, 1, 6), jnp.float32),
+                         jnp.zeros((1, 1, 1), jnp.float32), jnp.zeros((1, cup.num_points + 1), jnp.int8),
+                         jnp.zeros(1, jnp.float32), **kw)
+
+
+def test_dense_pass_skips_padding_problems_exactly(cup):
+    """decide_all skips problems whose zones are all padding; the skipped answer (all pass, all
+    decided) is what the full test gives (here forced with a padding value just above the skip
+    threshold), and the batch's dense path equals compute_icr's."""
+    contact = icr.Frictional(mu=0.5, edges=8)
+    prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), icr.InsphereTWS(0.75))
+    dtype = core.float_dtype(None)
+    Wd, _, wscale = core.device_tables(cup, contact, dtype)
+    A = np.concatenate([prep.zones.A, np.zeros((2,) + prep.zones.A.shape[1:])])
+    e = np.concatenate([prep.zones.e, np.full((1,) + prep.zones.e.shape[1:], -1e30),
+                        np.full((1,) + prep.zones.e.shape[1:], -1e28)])
+    band = jnp.full((6,), core.decision_band(dtype, wscale, prep.eps), dtype)
+    ok, und = growth.decide_all(Wd, jnp.asarray(A, dtype), jnp.asarray(e, dtype),
+                                jnp.zeros((6, cup.num_points + 1), jnp.int8), band, test="primitive")
+    ok, und = np.asarray(ok), np.asarray(und)
+    assert ok[4:].all() and not und[4:].any()
+    b = icr.compute_icr_batch(cup, [list(data.CUP_GRASP)], contact=contact, explore="all")
+    r = icr.compute_icr(cup, data.CUP_GRASP, contact=contact, explore="all")
+    np.testing.assert_array_equal(b.masks[0], r.masks)
+    assert (r.sizes >= icr.compute_icr(cup, data.CUP_GRASP, contact=contact).sizes).all()
