@@ -13,6 +13,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 
+from .errors import InvalidOptionError
+
 __all__ = ["region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]
 
 
@@ -24,10 +26,10 @@ def _unpack(result):
         regions, grasp = result.regions, getattr(result, "grasp", None)
     regions = [np.asarray(r, dtype=np.int64).reshape(-1) for r in regions]
     if grasp is None:
-        raise ValueError("the result carries no grasp (seed ids)")
+        raise InvalidOptionError("the result carries no grasp (seed ids)")
     grasp = np.asarray(grasp, dtype=np.int64).reshape(-1)
     if len(grasp) != len(regions):
-        raise ValueError(f"{len(regions)} regions but a grasp of {len(grasp)} ids")
+        raise InvalidOptionError(f"{len(regions)} regions but a grasp of {len(grasp)} ids")
     return regions, grasp
 
 
@@ -62,7 +64,7 @@ def region_medoid(obj, region, seed: Optional[int] = None) -> int:
     if ids.size == 0:
         return -1
     if ids[0] < 0 or ids[-1] >= obj.num_points:
-        raise ValueError(f"region holds vertex ids outside 0..{obj.num_points - 1}")
+        raise InvalidOptionError(f"region holds vertex ids outside 0..{obj.num_points - 1}")
     if ids.size == 1:
         return int(ids[0])
     G = _region_graph(obj, ids)
@@ -105,7 +107,7 @@ def uncertainty_grasp_index(obj, result) -> float:
     regions, grasp = _unpack(result)
     centres = region_centres(obj, result)
     if (centres < 0).any():
-        raise ValueError("the uncertainty grasp index needs non-empty regions (is the result's status OK?)")
+        raise InvalidOptionError("the uncertainty grasp index needs non-empty regions (is the result's status OK?)")
     d = np.linalg.norm(obj.points[grasp] - obj.points[centres], axis=1)
     return float(d.sum())
 
@@ -133,14 +135,14 @@ def snap_to_vertex(obj, xyz, frame: str = "object") -> Union[int, np.ndarray]:
       an int for one point, an int64 array (K,) for several.  Ties go to the smallest id.
     """
     if frame not in ("object", "file"):
-        raise ValueError(f"frame must be 'object' or 'file', got {frame!r}")
+        raise InvalidOptionError(f"frame must be 'object' or 'file', got {frame!r}")
     x = np.asarray(xyz, dtype=np.float64)
     single = x.ndim == 1
     x = np.atleast_2d(x)
     if x.ndim != 2 or x.shape[1] != obj.dim:
-        raise ValueError(f"points must have shape ({obj.dim},) or (K, {obj.dim}), got {np.shape(xyz)}")
+        raise InvalidOptionError(f"points must have shape ({obj.dim},) or (K, {obj.dim}), got {np.shape(xyz)}")
     if not np.all(np.isfinite(x)):
-        raise ValueError("points must be finite")
+        raise InvalidOptionError("points must be finite")
     if frame == "file":
         x = x - obj.origin
     _, idx = _tree(obj).query(x, k=1)

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import growth as _growth
 from .contact import ContactModel
-from .errors import ICRError, InvalidGraspError, InvalidOptionError
+from .errors import ICRError, InvalidGraspError, InvalidMeshError, InvalidOptionError
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
                   default_tws, device_tables, float_dtype, prepare_grasp, raise_for, resolve_on_host)
 from .mesh import GraspObject
@@ -79,6 +79,11 @@ class BatchResult(NamedTuple):
         return tuple(np.flatnonzero(m).astype(np.int64) for m in self.masks[i])
 
 
+def _check_object(obj):
+    if not isinstance(obj, GraspObject):
+        raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
+
+
 def _check_grasps(obj, grasps):
     try:
         g = np.asarray(grasps)
@@ -93,6 +98,7 @@ def _check_grasps(obj, grasps):
 def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWrenchSpace,
                   threads: Optional[int] = None) -> list:
     """PreparedGrasp of every row of ``grasps`` (B, N), computed in a thread pool."""
+    _check_object(obj)
     W64 = wrench_table(obj, contact)
     g = _check_grasps(obj, grasps)
 
@@ -105,6 +111,9 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
                                  None, None, None, np.nan, 0.0)
         return prepare_grasp(W64, ids, tws)
 
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                or threads < 1):
+        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
     threads = threads or min(8, _cpu_count())
     if threads == 1 or len(g) < 4:
         return [one(r) for r in g]
@@ -143,6 +152,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
     t_start = time.perf_counter()
+    _check_object(obj)
     contact = default_contact() if contact is None else contact
     tws = default_tws() if tws is None else tws
     check_options(contact, tws, test, explore, strategy, obj)

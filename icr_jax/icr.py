@@ -208,11 +208,11 @@ def _grow(test, explore, strategy, Wd, nbd, seeds, A, e, overrides, band, S, que
             g = _growth.grow_connected(Wd, nbd, seeds, A, e, overrides, band, test=test,
                                        queue_capacity=Q, chunk=chunk, optimistic=optimistic)
             if not bool(np.any(g.overflow)):
-                return np.asarray(g.member), np.asarray(g.undecided)
+                return np.asarray(g.member), np.asarray(g.undecided), Q
             Q = min(4 * Q, S)  # the queue never holds more than S ids, so this terminates
     ok, und = _growth.decide_all(Wd, A, e, overrides, band, test=test)
     ok, und = np.asarray(ok)[:, :S], np.asarray(und)[:, :S]
-    return ok, und
+    return ok, und, queue_capacity
 
 
 def _finish(test, explore, strategy, ok, nbd, seeds):
@@ -241,14 +241,17 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
     e = jnp.asarray(zones.e, dtype)
     seeds = jnp.asarray(prep.grasp, jnp.int32)
     overrides = np.zeros((N, S + 1), np.int8)
-    Q = queue_capacity or min(S, 2048)
+    # start from the largest queue this object needed so far (re-allocating costs a pass)
+    Q = queue_capacity or obj.__dict__.get("_queue_capacity", min(S, 2048))
     t_kernel = t_host = 0.0
     n_host = n_lp = 0
     for attempt in range(MAX_RUNS):
         optimistic = attempt >= PESSIMISTIC_RUNS
         t0 = time.perf_counter()
-        ok, und = _grow(test, explore, strategy, Wd, nbd, seeds, A, e, jnp.asarray(overrides), band, S, Q, chunk,
-                        optimistic=optimistic)
+        ok, und, Q = _grow(test, explore, strategy, Wd, nbd, seeds, A, e, jnp.asarray(overrides), band, S, Q,
+                           chunk, optimistic=optimistic)
+        if queue_capacity is None and Q > obj.__dict__.get("_queue_capacity", 0):
+            obj.__dict__["_queue_capacity"] = Q
         t_kernel += time.perf_counter() - t0
         if not und.any():
             break

@@ -76,7 +76,9 @@ def ellipse(a: float = 2.0, b: float = 1.0, n: int = 60) -> GraspObject:
     with the inward unit normal -(b cos t_k, a sin t_k) / ||.||.  The origin is the ellipse's
     centre, which is its centre of mass (``origin_kind == "mass"``).
     """
-    if not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
+    import numbers
+    if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in (a, b)) or \
+            not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
         raise InvalidMeshError(f"ellipse semi-axes must be finite and > 0, got a={a!r}, b={b!r}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
         raise InvalidMeshError(f"n must be an integer >= 3, got {n!r}")

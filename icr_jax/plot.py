@@ -19,6 +19,8 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from .errors import InvalidOptionError
+
 __all__ = ["render_png", "render_figure", "show", "plotly_figure", "VIEWS", "region_colours"]
 
 #: Named camera directions (elevation, azimuth) in degrees, matplotlib's convention: the camera
@@ -62,13 +64,13 @@ def _unpack(result):
         grasp = getattr(result, "grasp", None)
         conds = getattr(result, "conditions", None) or {}
     if regions is None:
-        raise ValueError("the result has no 'regions'")
+        raise InvalidOptionError("the result has no 'regions'")
     regions = [np.asarray(r, dtype=np.int64).reshape(-1) for r in regions]
     if grasp is None:
         grasp = np.full(len(regions), -1, np.int64)
     grasp = np.asarray(grasp, dtype=np.int64).reshape(-1)
     if len(grasp) != len(regions):
-        raise ValueError(f"the result has {len(regions)} regions but a grasp of {len(grasp)} ids")
+        raise InvalidOptionError(f"the result has {len(regions)} regions but a grasp of {len(grasp)} ids")
     return regions, grasp, dict(conds)
 
 
@@ -76,10 +78,10 @@ def _check_ids(obj, regions, grasp):
     S = obj.num_points
     for n, r in enumerate(regions):
         if r.size and (r.min() < 0 or r.max() >= S):
-            raise ValueError(f"region {n + 1} holds vertex ids outside 0..{S - 1}: is the result "
+            raise InvalidOptionError(f"region {n + 1} holds vertex ids outside 0..{S - 1}: is the result "
                              f"from this mesh ({obj.name or 'unnamed'}, {S} vertices)?")
     if ((grasp >= S) | (grasp < -1)).any():
-        raise ValueError(f"grasp ids {grasp.tolist()} are outside 0..{S - 1}")
+        raise InvalidOptionError(f"grasp ids {grasp.tolist()} are outside 0..{S - 1}")
 
 
 def _default_title(obj, conds, regions):
@@ -118,12 +120,12 @@ def _view_dir(elev: float, azim: float) -> np.ndarray:
 def _resolve_view(v):
     if isinstance(v, str):
         if v not in VIEWS:
-            raise ValueError(f"unknown view {v!r}; use one of {', '.join(VIEWS)} or an (elev, azim) pair")
+            raise InvalidOptionError(f"unknown view {v!r}; use one of {', '.join(VIEWS)} or an (elev, azim) pair")
         return v, VIEWS[v]
     try:
         elev, azim = (float(x) for x in v)
     except Exception:
-        raise ValueError(f"a view is a name ({', '.join(VIEWS)}) or an (elev, azim) pair, got {v!r}") from None
+        raise InvalidOptionError(f"a view is a name ({', '.join(VIEWS)}) or an (elev, azim) pair, got {v!r}") from None
     return f"elev {elev:g}°, azim {azim:g}°", (elev, azim)
 
 
@@ -338,11 +340,11 @@ def render_figure(obj, result, views: Sequence = ("front", "side", "top"), title
     _check_ids(obj, regions, grasp)
     colours = list(colours) if colours is not None else region_colours(len(regions))
     if len(colours) < len(regions):
-        raise ValueError(f"{len(regions)} regions need {len(regions)} colours, got {len(colours)}")
+        raise InvalidOptionError(f"{len(regions)} regions need {len(regions)} colours, got {len(colours)}")
     planar = obj.dim == 2
     resolved = [("plane", None)] if planar else [_resolve_view(v) for v in views]
     if not resolved:
-        raise ValueError("views must name at least one view")
+        raise InvalidOptionError("views must name at least one view")
     k = len(resolved)
     pin = panel_inches * (1.5 if planar else 1.0)
     W = max(pin * k, 6.0)
