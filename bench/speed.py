@@ -17,12 +17,13 @@ medians over the repeats:
 * scaling of the per-grasp time (ours primitive vs baseline primitive) with S (the cup
   subdivided 1..4 times with trimesh.remesh.subdivide, icospheres; each in a subprocess so that
   its peak RSS is its own), N (fingers), L (cone edges) and the batch size.
-* memory: ru_maxrss of each subprocess and of this process; tracemalloc peak (numpy host
+* memory: peak RSS (VmHWM) of each subprocess and of this process; tracemalloc peak (numpy host
   allocations) of one primitive batch and of the baseline on the main grasps; bytes of live
   JAX buffers after a batch.
 
-Run:  python bench/speed.py --quick   (smoke run, < 2 min)
-      python bench/speed.py           (full run, ~10 min on a 2-core machine)
+Run:  python bench/speed.py --quick   (smoke run, about 40 s)
+      python bench/speed.py           (full run, about 5 min on a 2-core machine; --skip-huge drops
+                                       the two S >= 500k meshes)
 Writes bench/results/speed.json and bench/results/speed.png (or --out DIR).
 """
 from __future__ import annotations
