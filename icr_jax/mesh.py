@@ -203,6 +203,13 @@ def _outward_normals(points: np.ndarray, faces: np.ndarray, mesh=None) -> np.nda
             if 0 < size < math.inf:
                 unit = trimesh.Trimesh((points - c) / size, faces, process=False)
                 n[bad] = np.asarray(unit.vertex_normals, dtype=np.float64)[bad]
+        # trimesh's normals follow the face winding; a closed mesh wound inwards (negative
+        # signed volume, e.g. the icrcpp models) has them pointing in, so turn them out
+        try:
+            if m.is_watertight and float(m.volume) < 0:
+                n = -n
+        except Exception:  # pragma: no cover - volume of a broken mesh: keep trimesh's normals
+            pass
     return n
 
 
