@@ -3,8 +3,8 @@
 The mesh is the paper's cup refined with ``trimesh.remesh.subdivide``: whole subdivisions
 while the count stays below the target, then the faces below a height threshold (found by
 bisection, so the mesh has exactly the target's order of vertices and a graded density: a
-fine bottom, a coarser top).  Normals: trimesh's vertex normals of the refined mesh, negated
-(as for any file without normals).  Torque origin: the centre of mass.
+fine bottom, a coarser top).  Normals: trimesh's vertex normals of the refined mesh (re-wound
+outwards first: cup.obj is wound inwards), negated (as for any file without normals).  Torque origin: the centre of mass.
 
 Conditions: Frictional(mu=0.5, L=8, centre column), InsphereTWS(0.75), primitive test,
 connected growth, 4 fingers, grasps from ``icr.random_grasps(seed=0)``.
@@ -86,6 +86,8 @@ def worker(target: int, batch_count: int) -> dict:
 
     t0 = time.perf_counter()
     mesh = refined_cup(target)
+    if mesh.volume < 0:  # cup.obj is wound inwards: re-wind so that negated trimesh normals point in
+        mesh.invert()
     stage("mesh", t0, vertices=len(mesh.vertices), faces=len(mesh.faces))
 
     import icr_jax as icr
