@@ -26,7 +26,7 @@ from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
-from .zones import bucket
+from .zones import PAD, bucket
 
 __all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
 
@@ -95,30 +95,64 @@ def _check_grasps(obj, grasps):
     return g
 
 
+def _check_hulls(hulls, W64, g):
+    """The hulls given to compute_icr_batch, checked against the grasps' own wrenches."""
+    from .gws import GraspWrenchSpace
+
+    if hulls is None:
+        return [None] * len(g)
+    try:
+        hulls = list(hulls)
+    except TypeError:
+        raise InvalidOptionError(f"hulls must be a list of GraspWrenchSpace (one per grasp), got {hulls!r:.100}") from None
+    if len(hulls) != len(g):
+        raise InvalidOptionError(f"hulls has {len(hulls)} entries for {len(g)} grasps")
+    S, M, K = W64.shape
+    for i, (h, row) in enumerate(zip(hulls, g)):
+        if h is None:
+            continue
+        if not isinstance(h, GraspWrenchSpace):
+            raise InvalidOptionError(f"hulls[{i}] must be a GraspWrenchSpace or None, got {type(h).__name__}")
+        r = np.asarray(row)
+        ok = (r.dtype.kind in "iu" and np.all((r >= 0) & (r < S)) and h.wrenches.shape == (len(r) * M, K)
+              and np.array_equal(h.wrenches, W64[r].reshape(-1, K)))
+        if not ok:
+            raise InvalidOptionError(f"hulls[{i}] was not computed from grasp {r.tolist()} under this contact "
+                                     f"model and origin (its wrenches differ)")
+    return hulls
+
+
 def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWrenchSpace,
-                  threads: Optional[int] = None) -> list:
-    """PreparedGrasp of every row of ``grasps`` (B, N), computed in a thread pool."""
+                  threads: Optional[int] = None, hulls=None) -> list:
+    """PreparedGrasp of every row of ``grasps`` (B, N), computed in a thread pool.
+
+    ``hulls``: optional list of B GraspWrenchSpace (or None) already computed for these rows.
+    """
     _check_object(obj)
     W64 = wrench_table(obj, contact)
     g = _check_grasps(obj, grasps)
+    hulls = _check_hulls(hulls, W64, g)
 
-    def one(row):
+    def one(args):
+        row, hull = args
         try:
             ids = check_grasp(obj, row)
         except InvalidGraspError as exc:
             return PreparedGrasp(np.asarray(row).astype(np.int64, copy=False) if np.asarray(row).dtype.kind in "iu"
                                  else np.zeros(len(row), np.int64), Status.INVALID_GRASP, str(exc),
                                  None, None, None, np.nan, 0.0)
-        return prepare_grasp(W64, ids, tws)
+        return prepare_grasp(W64, ids, tws, gws=hull)
 
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
                                 or threads < 1):
         raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
     threads = threads or min(8, _cpu_count())
+    if all(h is not None for h in hulls):
+        threads = 1  # no Qhull left to run: the rest is short numpy work that threads only slow down
     if threads == 1 or len(g) < 4:
-        return [one(r) for r in g]
+        return [one(a) for a in zip(g, hulls)]
     with ThreadPoolExecutor(threads) as pool:
-        return list(pool.map(one, g, chunksize=max(1, len(g) // (4 * threads))))
+        return list(pool.map(one, zip(g, hulls), chunksize=max(1, len(g) // (4 * threads))))
 
 
 def _cpu_count():
@@ -133,7 +167,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
                       tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
                       threads: Optional[int] = None, chunk: int = 8, lanes: int = 8, throw: bool = False,
-                      dtype=None, devices: Optional[int] = None) -> BatchResult:
+                      dtype=None, devices: Optional[int] = None, hulls=None) -> BatchResult:
     """Independent contact regions of many grasps at once.
 
     Args:
@@ -148,6 +182,10 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
       dtype: device dtype (float32 default, or float64); the regions are the same either way.
       devices: JAX devices to spread the finger problems over (default: all local devices;
         e.g. several GPUs, or CPU devices made with XLA_FLAGS=--xla_force_host_platform_device_count).
+      hulls: the grasps' hulls if already computed (``random_grasps(..., return_hulls=True)`` or
+        ``icr.grasp_wrench_space``): one GraspWrenchSpace or None per grasp; Qhull then runs only
+        for the None entries, so several tests on the same grasps pay for the hulls once.  Each
+        is checked against the grasp's wrenches.
     Returns:
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
@@ -163,7 +201,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         strategy = "frontier" if explore == "connected" else "dense"
     dtype = float_dtype(dtype)
     t0 = time.perf_counter()
-    preps = prepare_batch(obj, grasps, contact, tws, threads)
+    preps = prepare_batch(obj, grasps, contact, tws, threads, hulls)
     t_hull = time.perf_counter() - t0
     if throw:
         for p in preps:
@@ -277,14 +315,14 @@ class _Runner:
         F = -(-batch_size * N // self.devices) * self.devices
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
         Z, R = preps[0].zones.capacity
-        K = preps[0].zones.A.shape[-1]
-        A = np.zeros((F, Z, R, K))
-        e = np.full((F, Z, R), -1e30)
+        K = preps[0].zones.normals.shape[-1]
+        # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
+        A = np.zeros((F, Z, R, K), self.dtype)
+        e = np.full((F, Z, R), PAD, self.dtype)
         seeds = np.full(F, S, np.int32)
         band = np.zeros(F)
         for j, p in enumerate(preps):
-            A[j * N:(j + 1) * N] = p.zones.A
-            e[j * N:(j + 1) * N] = p.zones.e
+            p.zones.gather(self.dtype, A[j * N:(j + 1) * N], e[j * N:(j + 1) * N])
             seeds[j * N:(j + 1) * N] = p.grasp
             band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
         overrides = np.zeros((F, S + 1), np.int8)
@@ -339,20 +377,25 @@ class _Runner:
 
 def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fingers: int = 4,
                   count: int = 1, seed: int = 0, min_radius: float = 1e-10, max_tries: Optional[int] = None,
-                  tws: Optional[TaskWrenchSpace] = None) -> np.ndarray:
+                  tws: Optional[TaskWrenchSpace] = None, return_hulls: bool = False, threads: Optional[int] = None):
     """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
 
     Deterministic for a seed (numpy's PCG64).  A candidate is kept when its GWS insphere
-    radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS is contained).
+    radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS is contained).  Candidates
+    whose wrenches can cheaply be separated from the origin (gws.separated_from_origin) are
+    certainly not force closure and skip Qhull; that changes the time, not the grasps.
 
     Args:
       count: grasps wanted.  max_tries: candidates drawn at most (default 200 * count + 1000).
+      return_hulls: also return the kept grasps' GraspWrenchSpace list, to pass to
+        ``compute_icr_batch(..., hulls=...)`` so the hulls are not computed again.
+      threads: host threads for Qhull (default: the CPUs available, at most 8).
     Returns:
-      (count, n_fingers) int64.
+      (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:
       ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
     """
-    from .gws import grasp_wrench_space
+    from .gws import grasp_wrench_space, separated_from_origin
     from .errors import HullError
     from .tws import epsilon
 
@@ -367,33 +410,48 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
         raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")
     if not (isinstance(count, (int, np.integer)) and count >= 0):
         raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                or threads < 1):
+        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
+    threads = threads or min(8, _cpu_count())
     W64 = wrench_table(obj, contact)
+    K = W64.shape[2]
     rng = np.random.default_rng(seed)
     max_tries = max_tries if max_tries is not None else 200 * count + 1000
-    out, tries = [], 0
-    while len(out) < count:
-        n_draw = min(max(64, 4 * (count - len(out))), max_tries - tries)
-        if n_draw <= 0:
-            raise ICRError(f"found only {len(out)} of {count} force-closure grasps with {n_fingers} fingers "
-                           f"in {tries} random tries (min_radius {min_radius}); the contact model may be too weak "
-                           f"for this object (try more fingers or more friction)")
-        cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
-        tries += n_draw
+    out, hulls, tries = [], [], 0
+    # a separated candidate has every b <= 0, so it could only be kept with min_radius < 0
+    prefilter = min_radius >= 0
 
-        def ok(c):
-            try:
-                gws = grasp_wrench_space(W64[c])
-            except HullError:
-                return False
-            if not gws.insphere_radius > min_radius:
-                return False
-            if tws is not None:
-                return bool(np.all(epsilon(tws, gws.A, gws.b) <= gws.b))
-            return True
+    def hull(c):
+        try:
+            gws = grasp_wrench_space(W64[c])
+        except HullError:
+            return None
+        if not gws.insphere_radius > min_radius:
+            return None
+        if tws is not None and not bool(np.all(epsilon(tws, gws.A, gws.b) <= gws.b)):
+            return None
+        return gws
 
-        with ThreadPoolExecutor(min(8, _cpu_count())) as pool:
-            keep = list(pool.map(ok, cands))
-        for c, k in zip(cands, keep):
-            if k and len(out) < count:
-                out.append(c)
-    return np.array(out, dtype=np.int64).reshape(count, n_fingers)
+    with ThreadPoolExecutor(threads) as pool:
+        while len(out) < count:
+            n_draw = min(max(64, 4 * (count - len(out))), max_tries - tries)
+            if n_draw <= 0:
+                raise ICRError(f"found only {len(out)} of {count} force-closure grasps with {n_fingers} fingers "
+                               f"in {tries} random tries (min_radius {min_radius}); the contact model may be too "
+                               f"weak for this object (try more fingers or more friction)")
+            cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
+            tries += n_draw
+            todo = np.ones(n_draw, bool)
+            if prefilter:
+                todo = ~separated_from_origin(W64[cands].reshape(n_draw, -1, K))
+            got = [None] * n_draw
+            idx = np.flatnonzero(todo)
+            for j, h in zip(idx, pool.map(hull, cands[idx], chunksize=max(1, idx.size // (4 * threads)))):
+                got[j] = h
+            for c, h in zip(cands, got):
+                if h is not None and len(out) < count:
+                    out.append(c)
+                    hulls.append(h)
+    grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
+    return (grasps, hulls) if return_hulls else grasps

@@ -14,7 +14,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .errors import HullError
 
-__all__ = ["GraspWrenchSpace", "grasp_wrench_space", "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
+__all__ = ["GraspWrenchSpace", "grasp_wrench_space", "separated_from_origin", "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
 
 FORCE_CLOSURE_EPS = 1e-10
 # (label, options passed to scipy); scipy adds "Qt" to each.
@@ -100,3 +100,47 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
                                 vertices=np.sort(np.asarray(hull.vertices, dtype=np.int64)),
                                 insphere_radius=float(b.min()), qhull_options=label, num_columns=M)
     raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))
+
+
+def separated_from_origin(points: np.ndarray, iterations: int = 300, rounds: int = 25) -> np.ndarray:
+    """Cheap proof that grasps are not force closure, for many grasps at once (host, numpy).
+
+    A grasp is force closure iff the origin is inside the hull of its wrenches; a direction
+    x with x . w > 0 for every wrench w proves that it is not (every facet then has b <= 0).
+    Gilbert's minimum-norm-point iteration (Frank-Wolfe on |x|^2 over the hull) finds such
+    an x quickly when the origin is clearly outside; grasps it cannot separate (force
+    closure, or close to its boundary) are left to Qhull.  About 0.3 ms per 1000 grasps and
+    iteration round; on the cup it proves 85-95% of the non-force-closure random grasps.
+
+    Args:
+      points: (G, V, K) the wrenches of G grasps.
+    Returns:
+      (G,) bool, True where a separating direction was found (certainly not force closure).
+    """
+    P = np.asarray(points, dtype=np.float64)
+    G = P.shape[0]
+    out = np.zeros(G, bool)
+    if G == 0 or P.shape[1] == 0:
+        return out
+    live = np.arange(G)
+    x = P.mean(axis=1)
+    # margin: the dot products are sums of K products of magnitude |x| max|w|
+    tol = 1e-9 * np.abs(P).max(axis=(1, 2))
+    done_iters = 0
+    while done_iters < iterations and live.size:
+        Pl, xl, tl = P[live], x[live], tol[live]
+        rows = np.arange(live.size)
+        found = np.zeros(live.size, bool)
+        for _ in range(rounds):
+            dots = np.einsum("gvk,gk->gv", Pl, xl)
+            i = dots.argmin(axis=1)
+            found |= dots[rows, i] > tl * np.linalg.norm(xl, axis=1)
+            d = Pl[rows, i] - xl
+            dd = np.einsum("gk,gk->g", d, d)
+            t = np.clip(-np.einsum("gk,gk->g", xl, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            xl = xl + t[:, None] * d
+        done_iters += rounds
+        out[live[found]] = True
+        x[live] = xl
+        live = live[~found]
+    return out

@@ -105,15 +105,20 @@ class PreparedGrasp(NamedTuple):
 
 
 def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
-                  capacity: Optional[tuple] = None) -> PreparedGrasp:
-    """Qhull, eps and search zones of one grasp; never raises for a grasp-specific failure."""
+                  capacity: Optional[tuple] = None, gws: Optional[GraspWrenchSpace] = None) -> PreparedGrasp:
+    """Qhull, eps and search zones of one grasp; never raises for a grasp-specific failure.
+
+    ``gws``: the grasp's hull if it is already known (e.g. from ``random_grasps(...,
+    return_hulls=True)``); Qhull is then skipped.
+    """
     t0 = time.perf_counter()
     N = len(grasp)
-    try:
-        gws = grasp_wrench_space(W64[grasp])
-    except HullError as exc:
-        return PreparedGrasp(grasp, Status.HULL_FAILED, str(exc), None, None, None, math.nan,
-                             time.perf_counter() - t0)
+    if gws is None:
+        try:
+            gws = grasp_wrench_space(W64[grasp])
+        except HullError as exc:
+            return PreparedGrasp(grasp, Status.HULL_FAILED, str(exc), None, None, None, math.nan,
+                                 time.perf_counter() - t0)
     if not gws.force_closure:
         msg = (f"grasp {grasp.tolist()} is not force closure: GWS insphere radius "
                f"{gws.insphere_radius:.6g} <= 1e-10")
@@ -192,8 +197,10 @@ def decision_band(dtype, wscale: float, eps: np.ndarray) -> float:
 def resolve_on_host(test: str, W64: np.ndarray, zones: SearchZones, pairs) -> tuple[list, int]:
     """Exact float64 decisions for (finger, vertex) pairs.  Returns ([(n, s, passes)], lp solves)."""
     out, solves = [], 0
+    finger_zones: dict = {}
     for n, s in pairs:
-        ok, k = decide_host(test, zones.A[n], zones.e[n], W64[s], int(zones.count[n]))
+        An, en = finger_zones.get(n) or finger_zones.setdefault(n, zones.finger(n))
+        ok, k = decide_host(test, An, en, W64[s], int(zones.count[n]))
         out.append((int(n), int(s), ok))
         solves += k
     return out, solves
@@ -237,8 +244,8 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
     N = len(prep.grasp)
     zones = prep.zones
     band = decision_band(dtype, wscale, prep.eps)
-    A = jnp.asarray(zones.A, dtype)
-    e = jnp.asarray(zones.e, dtype)
+    A, e = zones.gather(dtype)
+    A, e = jnp.asarray(A), jnp.asarray(e)
     seeds = jnp.asarray(prep.grasp, jnp.int32)
     overrides = np.zeros((N, S + 1), np.int8)
     # start from the largest queue this object needed so far (re-allocating costs a pass)

@@ -28,10 +28,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-__all__ = ["LP_THRESHOLD", "decide", "decide_lanes",
+__all__ = ["LP_THRESHOLD", "KEY_ROWS", "decide", "decide_lanes", "decide_lanes_dense",
            "decide_host", "band_for"]
 
 LP_THRESHOLD = 1e-9
+# rows of each zone that stage 1 of decide_lanes tests against every column
+KEY_ROWS = 32
 TESTS = ("primitive", "lp", "roa")
 
 
@@ -125,8 +127,106 @@ def _lp_zone(G, band, open_capacity):
     return ok.reshape(L, C), fail.reshape(L, C)
 
 
-def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32):
+def _lp_pairs(G, thr_pass, thr_fail):
+    """LP certificates for P (candidate, zone) pairs, G (P, M, R): (passes, fails), each (P,)."""
+    ok = jnp.any(G.max(axis=-1) <= thr_pass[:, None], axis=1) | _segment_ok(G, thr_pass)
+    fail = jnp.any(G.min(axis=1) > thr_fail[:, None], axis=-1) | _row_pair_fail(G, thr_fail)
+    return ok, fail
+
+
+def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: int = KEY_ROWS):
     """Certified decisions for L lanes of C candidates each, every lane with its own finger's zones.
+
+    Args:
+      A: (L, Z, R, K), e: (L, Z, R) zones; Wc: (L, C, M, K) candidates' wrenches; band: (L,).
+      open_capacity: (candidate, zone) pairs given the full test at once (stage 3 below).
+      key_rows: rows of each zone tested against every column in stage 1.
+    Returns:
+      (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
+    Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
+
+    The full test costs Z R M K multiply-adds per candidate; most of it is avoided in stages:
+
+    1. every column against the first ``key_rows`` rows of each zone (zones.py puts the rows
+       in a scrambled order, so these are a spread sample of the zone's facets): a zone where
+       every column violates one of them fails (primitive test; for the LP test a key row
+       that every column violates), which rejects most failing candidates;
+    2. the column that did best on the key rows against the zone's other rows: a zone it
+       satisfies passes (this decides about 95% of the zones of passing candidates);
+    3. the (candidate, zone) pairs left open by both get the full test (and, for the LP, the
+       segment and row-mix certificates), ``open_capacity`` pairs at a time, until none is
+       left or their candidate has failed.
+
+    Every stage certifies with the margin ``band``, so the decisions are those of the
+    unstaged test (``decide_lanes_dense``).
+    """
+    if test == "roa":
+        return decide_lanes_dense(test, A, e, Wc, band)
+    if test not in TESTS:
+        raise ValueError(f"unknown test {test!r}")
+    lp = test == "lp"
+    L, Z, R, K = A.shape
+    C, M = Wc.shape[1], Wc.shape[2]
+    R0 = min(int(key_rows), R)
+    thr = LP_THRESHOLD if lp else 0.0
+    tp = thr - band                                              # (L,) pass below
+    tf = thr + band                                              # (L,) fail above
+    b4 = tf[:, None, None, None]
+
+    # stage 1: key rows, every column
+    GA = jnp.einsum("lzrk,lcmk->lczmr", A[:, :, :R0], Wc) + e[:, None, :, None, :R0]   # (L, C, Z, M, R0)
+    colA = GA.max(axis=-1)                                       # (L, C, Z, M)
+    if lp:
+        zfail = jnp.any(GA.min(axis=3) > b4, axis=-1)            # (L, C, Z)
+    else:
+        zfail = jnp.all(colA > b4, axis=-1)
+    # stage 2: the best column on the key rows against the remaining rows
+    best = jnp.argmin(colA, axis=-1)                             # (L, C, Z)
+    dmax = jnp.take_along_axis(colA, best[..., None], axis=-1)[..., 0]
+    if R0 < R:
+        wb = jnp.take_along_axis(Wc[:, :, None], best[..., None, None], axis=3)[:, :, :, 0]   # (L, C, Z, K)
+        GB = jnp.einsum("lzrk,lczk->lczr", A[:, :, R0:], wb) + e[:, None, :, R0:]
+        dmax = jnp.maximum(dmax, GB.max(axis=-1))
+    zpass = dmax <= tp[:, None, None]
+    zfail = zfail & ~zpass
+    open_ = ~zpass & ~jnp.any(zfail, axis=-1, keepdims=True)
+
+    # stage 3: the full test on the open pairs, a group at a time
+    T = L * C * Z
+    P = max(1, min(int(open_capacity), T))
+
+    def cond(c):
+        return jnp.any(c[0])
+
+    def body(c):
+        open_, zpass, zfail = c
+        flat = open_.reshape(-1)
+        idx = jnp.nonzero(flat, size=P, fill_value=T)[0]
+        take = jnp.minimum(idx, T - 1)
+        li, ci, zi = take // (C * Z), (take // Z) % C, take % Z
+        G = jnp.einsum("prk,pmk->pmr", A[li, zi], Wc[li, ci]) + e[li, zi][:, None, :]   # (P, M, R)
+        if lp:
+            ok, fail = _lp_pairs(G, tp[li], tf[li])
+        else:
+            colmax = G.max(axis=-1)
+            ok = jnp.any(colmax <= tp[li][:, None], axis=1)
+            fail = jnp.all(colmax > tf[li][:, None], axis=1)
+        zpass = zpass.reshape(-1).at[idx].set(ok, mode="drop").reshape(L, C, Z)
+        zfail = zfail.reshape(-1).at[idx].set(fail, mode="drop").reshape(L, C, Z)
+        # a candidate with a failed zone is decided: its other open pairs are not needed
+        open_ = flat.at[idx].set(False, mode="drop").reshape(L, C, Z) & ~jnp.any(zfail, axis=-1, keepdims=True)
+        return open_, zpass, zfail
+
+    _, zpass, zfail = lax.while_loop(cond, body, (open_, zpass, zfail))
+    passes = jnp.all(zpass, axis=-1)
+    return passes, passes | jnp.any(zfail, axis=-1)
+
+
+def decide_lanes_dense(test: str, A, e, Wc, band, open_capacity: int = 32):
+    """Every (candidate, zone, column, row) value at once: the unstaged twin of ``decide_lanes``.
+
+    Used for the Roa-Suarez test (one intersected region needs every zone anyway) and in the
+    tests as the plain statement of what the staged version must decide.
 
     Args:
       A: (L, Z, R, K), e: (L, Z, R) zones; Wc: (L, C, M, K) candidates' wrenches; band: (L,).

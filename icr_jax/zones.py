@@ -5,12 +5,14 @@ incident to v, shifted to touch the TWS: {w : a_h . w + eps_h <= 0, h in rho_v}
 (paper Eq. 7-8, DESIGN.md 6).  Zones are stored gathered and padded so one compiled
 kernel serves many grasps:
 
-* ``A``: (N, Z, R, K) the zone's facet normals, ``e``: (N, Z, R) their eps.
+* ``facets``: (N, Z, R) the facet ids of each zone (-1 where padded); gathered on demand into
+  ``A``: (N, Z, R, K) the zone's facet normals and ``e``: (N, Z, R) their eps.
 * Padding rows have A = 0 and e = PAD (a large negative number): a_h . w + e_h = PAD <= 0,
   so padding never fails a zone, and a padded zone passes every vertex.
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -25,22 +27,58 @@ PAD = -1e30
 class SearchZones(NamedTuple):
     """Padded primitive search zones of one grasp (host numpy, float64).
 
+    Stored as facet ids; the padded arrays are gathered on demand (``A``, ``e``, ``finger``,
+    ``gather``), so preparing a grasp does not fill (N, Z, R, K) arrays it may never need.
+
     Attributes:
-      A: (N, Z, R, K) inward facet normals of each zone's facets.
-      e: (N, Z, R) eps of those facets (PAD where padded).
-      count: (N,) number of real zones per finger.
       facets: (N, Z, R) facet ids into the GWS (-1 where padded).
+      count: (N,) number of real zones per finger.
+      normals: (H, K) the GWS facets' inward unit normals.
+      offsets: (H,) their eps (TWS offsets).
     """
 
-    A: np.ndarray
-    e: np.ndarray
-    count: np.ndarray
     facets: np.ndarray
+    count: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
 
     @property
     def capacity(self) -> tuple:
         """(Z, R): zone and facets-per-zone capacity."""
-        return self.e.shape[1], self.e.shape[2]
+        return self.facets.shape[1], self.facets.shape[2]
+
+    def gather(self, dtype=np.float64, out_A=None, out_e=None):
+        """(A (N, Z, R, K), e (N, Z, R)) in ``dtype``; padded rows have A = 0, e = PAD.
+
+        ``out_A``/``out_e``: arrays of those shapes to fill instead of new ones.
+        """
+        H, K = self.normals.shape
+        nA = np.zeros((H + 1, K), dtype)
+        nA[:H] = self.normals
+        ne = np.full(H + 1, PAD, dtype)
+        ne[:H] = self.offsets
+        if out_A is None:
+            return nA[self.facets], ne[self.facets]
+        np.take(nA, self.facets, axis=0, out=out_A)
+        np.take(ne, self.facets, out=out_e)
+        return out_A, out_e
+
+    @property
+    def A(self) -> np.ndarray:
+        """(N, Z, R, K) inward facet normals of each zone's facets (0 where padded)."""
+        return self.gather()[0]
+
+    @property
+    def e(self) -> np.ndarray:
+        """(N, Z, R) eps of those facets (PAD where padded)."""
+        return self.gather()[1]
+
+    def finger(self, n: int):
+        """(A (Z, R, K), e (Z, R)) of finger n's zones, float64."""
+        f = self.facets[n]
+        H = self.normals.shape[0]
+        return (np.concatenate([self.normals, np.zeros((1, self.normals.shape[1]))])[f],
+                np.concatenate([self.offsets, [PAD]])[f])
 
 
 def bucket(n: int, base: int = 32) -> int:
@@ -56,6 +94,12 @@ def bucket(n: int, base: int = 32) -> int:
     return q
 
 
+@lru_cache(maxsize=64)
+def _scrambled(H: int) -> np.ndarray:
+    """A fixed scrambled order of H facet ids (multiplicative hashing, a bijection on 32 bits)."""
+    return np.argsort((np.arange(H, dtype=np.uint64) * 2654435761) & 0xFFFFFFFF, kind="stable")
+
+
 def _incidence(gws: GraspWrenchSpace, n_fingers: int):
     """Vectorised facet-vertex incidence.
 
@@ -63,12 +107,21 @@ def _incidence(gws: GraspWrenchSpace, n_fingers: int):
     facet) pair: the vertex's finger, its rank among that finger's hull vertices (zones are
     ordered by point id), the facet's position in the zone's list, and the facet id; and the
     per-finger zone counts.
+
+    Within a zone the facets come in a scrambled (but fixed) order: the kernel's first pass
+    tests the first KEY_ROWS rows of every zone against every column, and a spread sample
+    rejects far more failing candidates than Qhull's order, where neighbouring facets come
+    together.
     """
     M = gws.num_columns
     H, K = gws.simplices.shape
-    pid = gws.simplices.ravel()
-    fid = np.repeat(np.arange(H), K)
-    order = np.lexsort((fid, pid))
+    perm = _scrambled(H)
+    pid = gws.simplices[perm].ravel()
+    fid = np.repeat(perm, K)
+    # a stable sort by point id keeps the scrambled facet order inside each zone (radix sort
+    # for small ints: this is most of the zone building time)
+    key = pid.astype(np.uint16) if pid.size and pid.max() < 65536 else pid
+    order = np.argsort(key, kind="stable")
     pid, fid = pid[order], fid[order]
     first = np.r_[True, pid[1:] != pid[:-1]]
     start = np.flatnonzero(first)
@@ -91,7 +144,7 @@ def zone_lists(gws: GraspWrenchSpace, n_fingers: int) -> list:
         out[n].append((int(v), None))
     for n in range(n_fingers):
         for z in range(len(out[n])):
-            out[n][z] = (out[n][z][0], fid[(fn == n) & (zn == z)])
+            out[n][z] = (out[n][z][0], np.sort(fid[(fn == n) & (zn == z)]))
     return out
 
 
@@ -116,9 +169,4 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
             raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
     facets = np.full((n_fingers, Z, R), -1, dtype=np.int64)
     facets[fn, zn, slot] = fid
-    # scatter the real rows into padded arrays (cheaper than gathering and masking everything)
-    A = np.zeros((n_fingers, Z, R, gws.A.shape[1]))
-    A[fn, zn, slot] = gws.A[fid]
-    e = np.full((n_fingers, Z, R), PAD)
-    e[fn, zn, slot] = eps[fid]
-    return SearchZones(A=A, e=e, count=count.astype(np.int64), facets=facets)
+    return SearchZones(facets=facets, count=count.astype(np.int64), normals=gws.A, offsets=np.asarray(eps, np.float64))
