@@ -10,7 +10,9 @@ primitive test (PW, Alg. 3) and LP test (LP, Alg. 2).  Run without and with the 
 (``--centre both|on|off``); the paper does not say whether its cones had it.
 
 Times: each cell's grasps go through ``compute_icr_batch`` in consecutive sub-batches of
-``--sub`` grasps (default count / 10; batch_size 64 inside).  Mean time per grasp = sum of the sub-batch totals /
+``--sub`` grasps (default 256; batch_size 64 inside), with the hulls ``random_grasps``
+computed (``return_hulls=True``), so Qhull runs once per grasp for both tests and its time
+is in the grasp generation.  Mean time per grasp = sum of the sub-batch totals /
 grasps (reported with and without the kernel compile time of first-seen shapes).  Max time per
 grasp = the max over sub-batches (that compiled nothing) of the sub-batch total / its size: a
 per-sub-batch average, not a single grasp's time.  A warm-up (the first grasps of every cell,
@@ -111,13 +113,16 @@ def icrcpp_check(obj, log):
     return out
 
 
-def run_cell(obj, grasps, contact, tws, test, sub):
-    """Sub-batched compute_icr_batch over a cell's grasps.  Returns a dict of figures."""
+def run_cell(obj, grasps, hulls, contact, tws, test, sub):
+    """Sub-batched compute_icr_batch over a cell's grasps, with the hulls random_grasps computed.
+
+    Returns a dict of figures."""
     tot = comp = 0.0
     per_sub, points, status, lp_solves, host = [], [], [], 0, 0
     for s0 in range(0, len(grasps), sub):
         g = grasps[s0:s0 + sub]
-        r = icr.compute_icr_batch(obj, g, contact=contact, tws=tws, test=test, explore="connected")
+        r = icr.compute_icr_batch(obj, g, contact=contact, tws=tws, test=test, explore="connected",
+                                  hulls=hulls[s0:s0 + sub])
         t = r.timing_s
         tot += t["total"]
         comp += t["compile"]
@@ -144,11 +149,13 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
     t_var = time.perf_counter()
     cells = out["cells"]
     t0 = time.perf_counter()
-    grasps = {}
+    grasps, hulls = {}, {}
     for L in LS:
         for mu in MUS:
             c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-            grasps[(L, mu)] = icr.random_grasps(obj, c, n_fingers=4, count=count, seed=SEED)
+            # the hulls random_grasps computed to check force closure serve both tests
+            grasps[(L, mu)], hulls[(L, mu)] = icr.random_grasps(obj, c, n_fingers=4, count=count, seed=SEED,
+                                                                 return_hulls=True)
     t_grasps = time.perf_counter() - t0
     log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
     # warm-up: compile the kernels of the common shapes (reported apart, counted in the wall time)
@@ -158,7 +165,9 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
         for mu in MUS:
             c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
             for test in tests:
-                r = icr.compute_icr_batch(obj, grasps[(L, mu)][:min(16, count)], contact=c, tws=tws, test=test)
+                k = min(16, count)
+                r = icr.compute_icr_batch(obj, grasps[(L, mu)][:k], contact=c, tws=tws, test=test,
+                                          hulls=hulls[(L, mu)][:k])
                 warm_compile += r.timing_s["compile"]
     t_warm = time.perf_counter() - t0
     log(f"  warm-up {t_warm:.1f} s (compile {warm_compile:.1f} s)")
@@ -169,7 +178,7 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
             c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
             cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist()}
             for test in tests:
-                cell[test] = run_cell(obj, grasps[(L, mu)], c, tws, test, sub)
+                cell[test] = run_cell(obj, grasps[(L, mu)], hulls[(L, mu)], c, tws, test, sub)
             cells[f"L{L}_mu{mu}"] = cell
             msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
                              f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
@@ -271,12 +280,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="50 grasps per cell")
     ap.add_argument("--centre", choices=("both", "on", "off"), default="both", help="centre column variant(s)")
     ap.add_argument("--sub", type=int, default=None,
-                    help="grasps per compute_icr_batch call (default: count / 10, i.e. 100 for 1000)")
+                    help="grasps per compute_icr_batch call (default 256: four kernel calls of 64)")
     ap.add_argument("--tests", default="primitive,lp", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     a = ap.parse_args(argv)
     count = 50 if a.quick else a.count
-    a.sub = a.sub or max(1, count // 10)
+    a.sub = a.sub or min(count, 256)
     tests = tuple(a.tests.split(","))
     t_start = time.perf_counter()
 

@@ -226,9 +226,12 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
         raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
     runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices))
-    for (Z, R), idx in sorted(groups.items()):
-        # per call the kernel holds (batch_size * N, S) masks and overrides: bound them
-        batch_size = max(1, min(int(batch_size), (1 << 26) // (N * (S + 1))))
+    # per call the kernel holds (batch_size * N, S) masks and overrides: bound them
+    batch_size = max(1, min(int(batch_size), (1 << 26) // (N * (S + 1))))
+    F = -(-batch_size * N // runner.devices) * runner.devices
+    K = W64.shape[2]
+    compiled = {k[3:7] for k in _seen_shapes if k[:3] == (test, explore, strategy)}
+    for (Z, R), idx in sorted(plan_capacities(groups, lambda z, r: (F, z, r, K) in compiled).items()):
         for s0 in range(0, len(idx), batch_size):
             sub = idx[s0:s0 + batch_size]
             ok, stats = runner.run([preps[i] for i in sub], batch_size, W64, wscale)
@@ -253,6 +256,42 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
 
 
 _seen_shapes: set = set()
+
+# cost model of plan_capacities: a new kernel shape compiles in a few seconds (primitive about
+# 2.5 s, LP about 5 s on the 2-core machine); a padded row costs about 2 us per grasp
+COMPILE_S = 3.0
+ROW_S = 2e-6
+
+
+def plan_capacities(groups: dict, is_compiled=lambda z, r: False, compile_s: float = COMPILE_S,
+                    row_s: float = ROW_S) -> dict:
+    """Merge capacity buckets upwards where a compile would cost more than the padding.
+
+    ``groups`` maps (Z, R) capacities to lists of grasp indices; a grasp may always run with a
+    larger R (more padding rows, same result).  For each Z, the capacities actually compiled
+    are chosen to minimise (compile time of shapes not yet compiled) + (grasps x rows x
+    ``row_s``), by dynamic programming over the sorted R values; the largest R is always kept.
+    Returns the merged mapping.
+    """
+    out: dict = {}
+    for Z in sorted({z for z, _ in groups}):
+        Rs = sorted(r for z, r in groups if z == Z)
+        n = [len(groups[(Z, r)]) for r in Rs]
+        k = len(Rs)
+        best = [0.0] * (k + 1)
+        choice = [k - 1] * (k + 1)
+        for i in range(k - 1, -1, -1):
+            best[i] = float("inf")
+            for j in range(i, k):
+                c = (0.0 if is_compiled(Z, Rs[j]) else compile_s) + sum(n[i:j + 1]) * Rs[j] * row_s + best[j + 1]
+                if c < best[i]:
+                    best[i], choice[i] = c, j
+        i = 0
+        while i < k:
+            j = choice[i]
+            out[(Z, Rs[j])] = sorted(x for r in Rs[i:j + 1] for x in groups[(Z, r)])
+            i = j + 1
+    return out
 
 
 @lru_cache(maxsize=None)
@@ -314,7 +353,8 @@ class _Runner:
         b, N, S = len(preps), self.N, self.S
         F = -(-batch_size * N // self.devices) * self.devices
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
-        Z, R = preps[0].zones.capacity
+        Z = preps[0].zones.capacity[0]
+        R = max(p.zones.capacity[1] for p in preps)    # buckets may be merged (plan_capacities)
         K = preps[0].zones.normals.shape[-1]
         # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
         A = np.zeros((F, Z, R, K), self.dtype)
@@ -322,7 +362,8 @@ class _Runner:
         seeds = np.full(F, S, np.int32)
         band = np.zeros(F)
         for j, p in enumerate(preps):
-            p.zones.gather(self.dtype, A[j * N:(j + 1) * N], e[j * N:(j + 1) * N])
+            r = p.zones.capacity[1]
+            p.zones.gather(self.dtype, A[j * N:(j + 1) * N, :, :r], e[j * N:(j + 1) * N, :, :r])
             seeds[j * N:(j + 1) * N] = p.grasp
             band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
         overrides = np.zeros((F, S + 1), np.int8)

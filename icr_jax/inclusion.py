@@ -34,6 +34,8 @@ __all__ = ["LP_THRESHOLD", "KEY_ROWS", "decide", "decide_lanes", "decide_lanes_d
 LP_THRESHOLD = 1e-9
 # rows of each zone that stage 1 of decide_lanes tests against every column
 KEY_ROWS = 32
+# interior-point iterations for the LPs no cheap certificate settles (decide_lanes, stage 4)
+LP_ITERATIONS = 15
 TESTS = ("primitive", "lp", "roa")
 
 
@@ -134,13 +136,15 @@ def _lp_pairs(G, thr_pass, thr_fail):
     return ok, fail
 
 
-def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: int = KEY_ROWS):
+def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: int = KEY_ROWS,
+                 lp_capacity: int = 8, lp_iterations: int = LP_ITERATIONS):
     """Certified decisions for L lanes of C candidates each, every lane with its own finger's zones.
 
     Args:
       A: (L, Z, R, K), e: (L, Z, R) zones; Wc: (L, C, M, K) candidates' wrenches; band: (L,).
       open_capacity: (candidate, zone) pairs given the full test at once (stage 3 below).
       key_rows: rows of each zone tested against every column in stage 1.
+      lp_capacity, lp_iterations: LPs solved at once in stage 4, and the iterations spent.
     Returns:
       (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
@@ -155,7 +159,9 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: i
        satisfies passes (this decides about 95% of the zones of passing candidates);
     3. the (candidate, zone) pairs left open by both get the full test (and, for the LP, the
        segment and row-mix certificates), ``open_capacity`` pairs at a time, until none is
-       left or their candidate has failed.
+       left or their candidate has failed;
+    4. (LP test) pairs that no certificate settled get an interior-point solve of the LP
+       (``lp_interior_point``), whose iterates are checked as certificates.
 
     Every stage certifies with the margin ``band``, so the decisions are those of the
     unstaged test (``decide_lanes_dense``).
@@ -195,31 +201,152 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: i
     T = L * C * Z
     P = max(1, min(int(open_capacity), T))
 
+    def pair_values(idx):
+        take = jnp.minimum(idx, T - 1)
+        li, ci, zi = take // (C * Z), (take // Z) % C, take % Z
+        G = jnp.einsum("prk,pmk->pmr", A[li, zi], Wc[li, ci]) + e[li, zi][:, None, :]   # (P, M, R)
+        return G, li
+
+    def record(zpass, zfail, idx, ok, fail):
+        zpass = zpass.reshape(-1).at[idx].set(ok, mode="drop").reshape(L, C, Z)
+        zfail = zfail.reshape(-1).at[idx].set(fail, mode="drop").reshape(L, C, Z)
+        return zpass, zfail
+
     def cond(c):
         return jnp.any(c[0])
 
     def body(c):
-        open_, zpass, zfail = c
+        open_, zpass, zfail, hard = c
         flat = open_.reshape(-1)
         idx = jnp.nonzero(flat, size=P, fill_value=T)[0]
-        take = jnp.minimum(idx, T - 1)
-        li, ci, zi = take // (C * Z), (take // Z) % C, take % Z
-        G = jnp.einsum("prk,pmk->pmr", A[li, zi], Wc[li, ci]) + e[li, zi][:, None, :]   # (P, M, R)
+        G, li = pair_values(idx)
         if lp:
             ok, fail = _lp_pairs(G, tp[li], tf[li])
+            # what the certificates leave open goes to the LP solver of stage 4
+            hard = hard.reshape(-1).at[idx].set(~ok & ~fail, mode="drop").reshape(L, C, Z)
         else:
             colmax = G.max(axis=-1)
             ok = jnp.any(colmax <= tp[li][:, None], axis=1)
             fail = jnp.all(colmax > tf[li][:, None], axis=1)
-        zpass = zpass.reshape(-1).at[idx].set(ok, mode="drop").reshape(L, C, Z)
-        zfail = zfail.reshape(-1).at[idx].set(fail, mode="drop").reshape(L, C, Z)
+        zpass, zfail = record(zpass, zfail, idx, ok, fail)
         # a candidate with a failed zone is decided: its other open pairs are not needed
         open_ = flat.at[idx].set(False, mode="drop").reshape(L, C, Z) & ~jnp.any(zfail, axis=-1, keepdims=True)
-        return open_, zpass, zfail
+        return open_, zpass, zfail, hard
 
-    _, zpass, zfail = lax.while_loop(cond, body, (open_, zpass, zfail))
+    hard = jnp.zeros_like(open_)
+    _, zpass, zfail, hard = lax.while_loop(cond, body, (open_, zpass, zfail, hard))
+
+    if lp:
+        # stage 4: an interior-point solve of Algorithm 2's LP for the few pairs still open,
+        # ``lp_capacity`` at a time; its primal and dual iterates are checked as certificates
+        P4 = max(1, min(int(lp_capacity), T))
+
+        def cond4(c):
+            return jnp.any(c[0] & ~jnp.any(c[2], axis=-1, keepdims=True))
+
+        def body4(c):
+            hard, zpass, zfail = c
+            flat = (hard & ~jnp.any(zfail, axis=-1, keepdims=True)).reshape(-1)
+            idx = jnp.nonzero(flat, size=P4, fill_value=T)[0]
+            G, li = pair_values(idx)
+            ok, fail = lp_interior_point(G, tp[li], tf[li], lp_iterations, valid=idx < T)
+            zpass, zfail = record(zpass, zfail, idx, ok, fail)
+            return flat.at[idx].set(False, mode="drop").reshape(L, C, Z), zpass, zfail
+
+        _, zpass, zfail = lax.while_loop(cond4, body4, (hard, zpass, zfail))
     passes = jnp.all(zpass, axis=-1)
     return passes, passes | jnp.any(zfail, axis=-1)
+
+
+def lp_interior_point(G, thr_pass, thr_fail, iterations: int = LP_ITERATIONS, valid=None):
+    """Certificates for P zone LPs (Algorithm 2) by a primal-dual interior-point method.
+
+    The LP: min z s.t. G^T alpha <= z (one row per facet), alpha in the simplex; its dual is
+    max nu s.t. y^T G^T >= nu, y in the simplex (the matrix game of inclusion.py's header).
+    Newton steps reduce to one (M+2) x (M+2) system per LP; every iterate is turned into a
+    primal point alpha (pass if max_r (G alpha)_r <= thr_pass) and a dual point y (fail if
+    min_m (y^T G)_m > thr_fail), and those values are the certificates, so the solver's own
+    accuracy only decides how many LPs are settled, never how.  Measured on 283 cup LPs that
+    the cheaper certificates left open: 15 iterations settle 96% in float32 (all in float64).
+
+    Args:
+      G: (P, M, R) values a_r . w_m + e_r (padded rows PAD), thr_pass, thr_fail: (P,).
+      valid: (P,) bool, the LPs that matter (the others do not keep the iteration going).
+    Returns:
+      (passes, fails), each (P,) bool.
+    """
+    P, M, R = G.shape
+    dt = G.dtype
+    valid = jnp.ones((P,), bool) if valid is None else valid
+    real = G[:, 0, :] > -1e29                                     # (P, R)
+    # padded rows become copies of row 0 (a repeated constraint changes nothing), and the
+    # LP is scaled by a power of two (exact) so the iteration sees values of order one
+    Gr = jnp.where(real[:, None, :], G, G[:, :, :1])
+    sc = jnp.exp2(jnp.round(jnp.log2(jnp.maximum(jnp.max(jnp.abs(Gr), axis=(1, 2)), 1e-30))))
+    B = jnp.swapaxes(Gr / sc[:, None, None], 1, 2)                # (P, R, M)
+    tp, tf = thr_pass / sc, thr_fail / sc
+    one_m = jnp.ones((M,), dt)
+    a = jnp.full((P, M), 1.0 / M, dt)
+    Ba = jnp.einsum("prm,pm->pr", B, a)
+    z = Ba.max(axis=1) + 1.0
+    s = z[:, None] - Ba
+    y = jnp.full((P, R), 1.0 / R, dt)
+    lam = jnp.ones((P, M), dt)
+    nu = jnp.zeros((P,), dt)
+    sigma = 0.1
+
+    def certify(a, y):
+        ah = jnp.maximum(a, 0.0)
+        ah = ah / jnp.sum(ah, axis=1, keepdims=True)
+        yh = jnp.maximum(y, 0.0)
+        yh = yh / jnp.sum(yh, axis=1, keepdims=True)
+        up = jnp.einsum("prm,pm->pr", B, ah).max(axis=1)
+        lo = jnp.einsum("prm,pr->pm", B, yh).min(axis=1)
+        return up <= tp, lo > tf
+
+    def step_len(v, dv):
+        r = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+        return jnp.min(r, axis=1)
+
+    def cond(c):
+        return (c[0] < iterations) & ~jnp.all(c[7] | c[8])
+
+    def body(c):
+        it, a, z, s, y, lam, nu, ok, fail = c
+        mu = (jnp.sum(s * y, axis=1) + jnp.sum(a * lam, axis=1)) / (R + M)
+        Ba = jnp.einsum("prm,pm->pr", B, a)
+        rp1 = s - z[:, None] + Ba
+        rp2 = jnp.sum(a, axis=1) - 1.0
+        rd1 = 1.0 - jnp.sum(y, axis=1)
+        rd2 = jnp.einsum("prm,pr->pm", B, y) - lam - nu[:, None]
+        rc1 = sigma * mu[:, None] - s * y
+        rc2 = sigma * mu[:, None] - lam * a
+        Ds = y / s
+        H = jnp.einsum("prm,pr,prn->pmn", B, Ds, B) + jnp.eye(M, dtype=dt) * (lam / a)[:, :, None]
+        g = jnp.einsum("prm,pr->pm", B, Ds)
+        t = rc1 / s + Ds * rp1
+        b1 = -rd2 - jnp.einsum("prm,pr->pm", B, t) + rc2 / a
+        b2 = rd1 - jnp.sum(t, axis=1)
+        Kt = jnp.zeros((P, M + 2, M + 2), dt)
+        Kt = Kt.at[:, :M, :M].set(H).at[:, :M, M].set(-g).at[:, :M, M + 1].set(-1.0)
+        Kt = Kt.at[:, M, :M].set(g).at[:, M, M].set(-jnp.sum(Ds, axis=1)).at[:, M + 1, :M].set(one_m)
+        rhs = jnp.concatenate([b1, b2[:, None], -rp2[:, None]], axis=1)
+        sol = jnp.linalg.solve(Kt, rhs[..., None])[..., 0]
+        da, dz, dnu = sol[:, :M], sol[:, M], sol[:, M + 1]
+        ds = -rp1 + dz[:, None] - jnp.einsum("prm,pm->pr", B, da)
+        dy = (rc1 - y * ds) / s
+        dl = (rc2 - lam * da) / a
+        ap = jnp.minimum(1.0, 0.99 * jnp.minimum(step_len(s, ds), step_len(a, da)))
+        ad = jnp.minimum(1.0, 0.99 * jnp.minimum(step_len(y, dy), step_len(lam, dl)))
+        a, z, s = a + ap[:, None] * da, z + ap * dz, s + ap[:, None] * ds
+        y, lam, nu = y + ad[:, None] * dy, lam + ad[:, None] * dl, nu + ad * dnu
+        o, f = certify(a, y)
+        return it + 1, a, z, s, y, lam, nu, ok | o, fail | f
+
+    # stop when every LP of the group is settled (most need 8-12 iterations)
+    out = lax.while_loop(cond, body, (jnp.int32(0), a, z, s, y, lam, nu, ~valid, ~valid))
+    ok, fail = out[7] & valid, out[8] & valid
+    return ok, fail & ~ok
 
 
 def decide_lanes_dense(test: str, A, e, Wc, band, open_capacity: int = 32):
