@@ -95,8 +95,10 @@ def _check_grasps(obj, grasps):
     return g
 
 
-def _check_hulls(hulls, W64, g):
-    """The hulls given to compute_icr_batch, checked against the grasps' own wrenches."""
+def _check_hulls(obj, hulls, W64, g):
+    """The hulls given to compute_icr_batch, checked against the grasps' own wrenches.
+
+    Rows that are not valid grasps are left to prepare_batch (status INVALID_GRASP)."""
     from .gws import GraspWrenchSpace
 
     if hulls is None:
@@ -113,9 +115,11 @@ def _check_hulls(hulls, W64, g):
             continue
         if not isinstance(h, GraspWrenchSpace):
             raise InvalidOptionError(f"hulls[{i}] must be a GraspWrenchSpace or None, got {type(h).__name__}")
-        r = np.asarray(row)
-        ok = (r.dtype.kind in "iu" and np.all((r >= 0) & (r < S)) and h.wrenches.shape == (len(r) * M, K)
-              and np.array_equal(h.wrenches, W64[r].reshape(-1, K)))
+        try:
+            r = check_grasp(obj, row)
+        except InvalidGraspError:
+            continue
+        ok = h.wrenches.shape == (len(r) * M, K) and np.array_equal(h.wrenches, W64[r].reshape(-1, K))
         if not ok:
             raise InvalidOptionError(f"hulls[{i}] was not computed from grasp {r.tolist()} under this contact "
                                      f"model and origin (its wrenches differ)")
@@ -131,7 +135,7 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     _check_object(obj)
     W64 = wrench_table(obj, contact)
     g = _check_grasps(obj, grasps)
-    hulls = _check_hulls(hulls, W64, g)
+    hulls = _check_hulls(obj, hulls, W64, g)
 
     def one(args):
         row, hull = args

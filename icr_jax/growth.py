@@ -129,7 +129,8 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     und = jnp.zeros((F + 1, S + 1), bool)
     overflow = jnp.zeros((F + 1,), bool)
     Ap = jnp.concatenate([A, jnp.zeros((1,) + A.shape[1:], A.dtype)])
-    ep = jnp.concatenate([e, jnp.zeros((1,) + e.shape[1:], e.dtype)])
+    # the idle row's zones are padding (PAD passes at once), so idle lanes cost no group work
+    ep = jnp.concatenate([e, jnp.full((1,) + e.shape[1:], -1e30, e.dtype)])
     bp = jnp.concatenate([band, jnp.zeros((1,), band.dtype)])
     ovp = jnp.concatenate([overrides, jnp.zeros((1, S + 1), overrides.dtype)])
 
@@ -140,7 +141,7 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
 
     def test_lanes(queue, head, tail, lane_f):
         ids, valid = jax.vmap(take)(queue, head, tail)              # (L, C)
-        passes, decided = decide_lanes(test, Ap[lane_f], ep[lane_f], W[ids], bp[lane_f])
+        passes, decided = decide_lanes(test, Ap[lane_f], ep[lane_f], W[ids], bp[lane_f], valid=valid)
         o = ovp[lane_f[:, None], ids]
         unsure = valid & ~decided & (o == UNKNOWN)
         guess = jnp.where(optimistic, passes | ~decided, passes)

@@ -136,8 +136,8 @@ def _lp_pairs(G, thr_pass, thr_fail):
     return ok, fail
 
 
-def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: int = KEY_ROWS,
-                 lp_capacity: int = 8, lp_iterations: int = LP_ITERATIONS):
+def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: int = KEY_ROWS,
+                 lp_capacity: int = 4, lp_iterations: int = LP_ITERATIONS, valid=None):
     """Certified decisions for L lanes of C candidates each, every lane with its own finger's zones.
 
     Args:
@@ -145,6 +145,8 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: i
       open_capacity: (candidate, zone) pairs given the full test at once (stage 3 below).
       key_rows: rows of each zone tested against every column in stage 1.
       lp_capacity, lp_iterations: LPs solved at once in stage 4, and the iterations spent.
+      valid: optional (L, C) bool; the other candidates (queue padding) get no stage 3 or 4
+        work, and their flags are meaningless.
     Returns:
       (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
@@ -196,6 +198,8 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 32, key_rows: i
     zpass = dmax <= tp[:, None, None]
     zfail = zfail & ~zpass
     open_ = ~zpass & ~jnp.any(zfail, axis=-1, keepdims=True)
+    if valid is not None:
+        open_ = open_ & valid[..., None]
 
     # stage 3: the full test on the open pairs, a group at a time
     T = L * C * Z
@@ -302,7 +306,10 @@ def lp_interior_point(G, thr_pass, thr_fail, iterations: int = LP_ITERATIONS, va
         yh = yh / jnp.sum(yh, axis=1, keepdims=True)
         up = jnp.einsum("prm,pm->pr", B, ah).max(axis=1)
         lo = jnp.einsum("prm,pr->pm", B, yh).min(axis=1)
-        return up <= tp, lo > tf
+        # an iterate that has broken down (inf/nan) certifies nothing: XLA's max may skip NaNs
+        fa = jnp.all(jnp.isfinite(ah), axis=1) & jnp.isfinite(up)
+        fy = jnp.all(jnp.isfinite(yh), axis=1) & jnp.isfinite(lo)
+        return fa & (up <= tp), fy & (lo > tf)
 
     def step_len(v, dv):
         r = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)

@@ -147,14 +147,13 @@ def test_staged_equals_dense_on_cup_zones(test, dtype):
     assert all(p > 0 and f > 0 for p, f in stats), stats
 
 
-# Found with this test (f3bc573): stage 4's lp_interior_point goes NaN on the sentinel's LPs
-# (every column equal, padded rows) and a NaN iterate passes its own certificate check (its
-# row max comes out -inf under jit), so 2 false passes per lane are certified.
-_NAN_IP = pytest.mark.xfail(strict=False, reason="lp_interior_point certifies NaN iterates (see comment)")
+# This test found that stage 4's lp_interior_point went NaN on the sentinel's LPs (every
+# column equal, padded rows) and certified false passes from NaN iterates; certify() now
+# rejects non-finite iterates.
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
-@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=_NAN_IP)])
+@pytest.mark.parametrize("test", ["primitive", "lp"])
 def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
     """A wide band leaves many candidates undecided, the padded sentinel candidate (wrench 0,
     G = e on every column) among them; what is decided must still be exact."""
