@@ -132,6 +132,7 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     # the idle row's zones are padding (PAD passes at once), so idle lanes cost no group work
     ep = jnp.concatenate([e, jnp.full((1,) + e.shape[1:], -1e30, e.dtype)])
     bp = jnp.concatenate([band, jnp.zeros((1,), band.dtype)])
+    ATp = jnp.swapaxes(Ap, 2, 3)                      # rows last, once (inclusion.decide_lanes)
     ovp = jnp.concatenate([overrides, jnp.zeros((1, S + 1), overrides.dtype)])
 
     def take(q, h, t):
@@ -141,7 +142,8 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
 
     def test_lanes(queue, head, tail, lane_f):
         ids, valid = jax.vmap(take)(queue, head, tail)              # (L, C)
-        passes, decided = decide_lanes(test, Ap[lane_f], ep[lane_f], W[ids], bp[lane_f], valid=valid)
+        passes, decided = decide_lanes(test, Ap[lane_f], ep[lane_f], W[ids], bp[lane_f], valid=valid,
+                                       AT=ATp[lane_f])
         o = ovp[lane_f[:, None], ids]
         unsure = valid & ~decided & (o == UNKNOWN)
         guess = jnp.where(optimistic, passes | ~decided, passes)

@@ -137,7 +137,7 @@ def _lp_pairs(G, thr_pass, thr_fail):
 
 
 def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: int = KEY_ROWS,
-                 lp_capacity: int = 4, lp_iterations: int = LP_ITERATIONS, valid=None):
+                 lp_capacity: int = 4, lp_iterations: int = LP_ITERATIONS, valid=None, AT=None):
     """Certified decisions for L lanes of C candidates each, every lane with its own finger's zones.
 
     Args:
@@ -147,6 +147,8 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
       lp_capacity, lp_iterations: LPs solved at once in stage 4, and the iterations spent.
       valid: optional (L, C) bool; the other candidates (queue padding) get no stage 3 or 4
         work, and their flags are meaningless.
+      AT: optional (L, Z, K, R), A with rows last (growth.py transposes the zones once, not
+        every step).
     Returns:
       (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
@@ -181,8 +183,14 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     tf = thr + band                                              # (L,) fail above
     b4 = tf[:, None, None, None]
 
+    # rows last: the products below are written as sums over k of broadcast products, which
+    # XLA fuses with the reductions over rows (an einsum would materialise every value first)
+    AT = jnp.swapaxes(A, 2, 3) if AT is None else AT             # (L, Z, K, R)
+
     # stage 1: key rows, every column
-    GA = jnp.einsum("lzrk,lcmk->lczmr", A[:, :, :R0], Wc) + e[:, None, :, None, :R0]   # (L, C, Z, M, R0)
+    GA = e[:, None, :, None, :R0]
+    for k in range(K):
+        GA = GA + AT[:, None, :, None, k, :R0] * Wc[:, :, None, :, k, None]   # (L, C, Z, M, R0)
     colA = GA.max(axis=-1)                                       # (L, C, Z, M)
     if lp:
         zfail = jnp.any(GA.min(axis=3) > b4, axis=-1)            # (L, C, Z)
@@ -193,7 +201,9 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     dmax = jnp.take_along_axis(colA, best[..., None], axis=-1)[..., 0]
     if R0 < R:
         wb = jnp.take_along_axis(Wc[:, :, None], best[..., None, None], axis=3)[:, :, :, 0]   # (L, C, Z, K)
-        GB = jnp.einsum("lzrk,lczk->lczr", A[:, :, R0:], wb) + e[:, None, :, R0:]
+        GB = e[:, None, :, R0:]
+        for k in range(K):
+            GB = GB + AT[:, None, :, k, R0:] * wb[:, :, :, k, None]          # (L, C, Z, R - R0)
         dmax = jnp.maximum(dmax, GB.max(axis=-1))
     zpass = dmax <= tp[:, None, None]
     zfail = zfail & ~zpass
@@ -208,7 +218,10 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     def pair_values(idx):
         take = jnp.minimum(idx, T - 1)
         li, ci, zi = take // (C * Z), (take // Z) % C, take % Z
-        G = jnp.einsum("prk,pmk->pmr", A[li, zi], Wc[li, ci]) + e[li, zi][:, None, :]   # (P, M, R)
+        a, w = AT[li, zi], Wc[li, ci]                             # (P, K, R), (P, M, K)
+        G = e[li, zi][:, None, :]
+        for k in range(K):
+            G = G + a[:, None, k, :] * w[:, :, k, None]           # (P, M, R)
         return G, li
 
     def record(zpass, zfail, idx, ok, fail):
