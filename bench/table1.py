@@ -39,6 +39,7 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
+from icr_jax.zones import rows_needed  # noqa: E402
 
 sys.path.insert(0, HERE)
 from provenance import library_state, machine_info  # noqa: E402
@@ -113,7 +114,7 @@ def icrcpp_check(obj, log):
     return out
 
 
-def run_cell(obj, grasps, hulls, contact, tws, test, sub):
+def run_cell(obj, grasps, hulls, contact, tws, test, sub, rows):
     """Sub-batched compute_icr_batch over a cell's grasps, with the hulls random_grasps computed.
 
     Returns a dict of figures."""
@@ -122,7 +123,7 @@ def run_cell(obj, grasps, hulls, contact, tws, test, sub):
     for s0 in range(0, len(grasps), sub):
         g = grasps[s0:s0 + sub]
         r = icr.compute_icr_batch(obj, g, contact=contact, tws=tws, test=test, explore="connected",
-                                  hulls=hulls[s0:s0 + sub])
+                                  hulls=hulls[s0:s0 + sub], min_zone_rows=rows)
         t = r.timing_s
         tot += t["total"]
         comp += t["compile"]
@@ -157,6 +158,9 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
             grasps[(L, mu)], hulls[(L, mu)] = icr.random_grasps(obj, c, n_fingers=4, count=count, seed=SEED,
                                                                  return_hulls=True)
     t_grasps = time.perf_counter() - t0
+    # one zone capacity per L (the largest any of its grasps needs), so every cell of that L
+    # runs on one compiled kernel per test instead of one per capacity bucket
+    rows = {L: max(rows_needed(h) for mu in MUS for h in hulls[(L, mu)]) for L in LS}
     log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
     # warm-up: compile the kernels of the common shapes (reported apart, counted in the wall time)
     t0 = time.perf_counter()
@@ -167,18 +171,21 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
             for test in tests:
                 k = min(16, count)
                 r = icr.compute_icr_batch(obj, grasps[(L, mu)][:k], contact=c, tws=tws, test=test,
-                                          hulls=hulls[(L, mu)][:k])
+                                          hulls=hulls[(L, mu)][:k], min_zone_rows=rows[L])
                 warm_compile += r.timing_s["compile"]
+                if r.timing_s["compile"]:
+                    log(f"    warm-up L {L} mu {mu} {test}: {r.timing_s['total']:.2f} s "
+                        f"(compile {r.timing_s['compile']:.2f} s)")
     t_warm = time.perf_counter() - t0
     log(f"  warm-up {t_warm:.1f} s (compile {warm_compile:.1f} s)")
     out.update(centre_column=centre, count=count, grasp_generation_s=t_grasps, warmup_s=t_warm,
-               warmup_compile_s=warm_compile)
+               warmup_compile_s=warm_compile, zone_rows={str(L): r for L, r in rows.items()})
     for L in LS:
         for mu in MUS:
             c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
             cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist()}
             for test in tests:
-                cell[test] = run_cell(obj, grasps[(L, mu)], hulls[(L, mu)], c, tws, test, sub)
+                cell[test] = run_cell(obj, grasps[(L, mu)], hulls[(L, mu)], c, tws, test, sub, rows[L])
             cells[f"L{L}_mu{mu}"] = cell
             msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
                              f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
@@ -270,7 +277,10 @@ def markdown(res):
     if res.get("better_match"):
         lines += [f"**Better match to the paper's ICR counts: centre column {res['better_match']}** "
                   f"(scores: {res['match_scores']}).", ""]
-    lines.append(f"Whole run: {res.get('wall_s', math.nan):.1f} s wall.")
+    cache = res.get("compile_cache")
+    lines.append(f"Whole run: {res.get('wall_s', math.nan):.1f} s wall. JAX persistent compilation cache: "
+                 f"{'`' + cache + '`' if cache else 'off'} (a warm cache makes the warm-up compile near 0; "
+                 "see each variant's compile figure).")
     return "\n".join(lines) + "\n"
 
 
@@ -283,7 +293,11 @@ def main(argv=None):
                     help="grasps per compute_icr_batch call (default 256: four kernel calls of 64)")
     ap.add_argument("--tests", default="primitive,lp", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--no-compile-cache", action="store_true",
+                    help="do not use JAX's persistent compilation cache (~/.cache/icr_jax/jax); every kernel "
+                         "then compiles in this run")
     a = ap.parse_args(argv)
+    cache = None if a.no_compile_cache else icr.enable_compilation_cache()
     count = 50 if a.quick else a.count
     a.sub = a.sub or min(count, 256)
     tests = tuple(a.tests.split(","))
@@ -304,6 +318,7 @@ def main(argv=None):
            "origin_mass": obj_mass.origin.tolist(),
            "origin_mass_mm": round(float(np.linalg.norm(obj_mass.origin)) * 1e3, 4),
            "tws": icr.InsphereTWS(0.75).describe(), "explore": "connected", "machine": machine_info(), "library": library_state(),
+           "compile_cache": str(cache) if cache else None,
            "loadavg_start": list(os.getloadavg()), "paper": {f"L{L}_mu{mu}": v for (L, mu), v in PAPER.items()},
            "timing_note": "mean = sum of sub-batch totals / grasps (also without compile); max = max over "
                           "compile-free sub-batches of total / size", "variants": {}}

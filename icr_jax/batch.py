@@ -171,7 +171,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
                       tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
                       threads: Optional[int] = None, chunk: int = 8, lanes: int = 8, throw: bool = False,
-                      dtype=None, devices: Optional[int] = None, hulls=None) -> BatchResult:
+                      dtype=None, devices: Optional[int] = None, hulls=None,
+                      min_zone_rows: Optional[int] = None) -> BatchResult:
     """Independent contact regions of many grasps at once.
 
     Args:
@@ -190,6 +191,9 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         ``icr.grasp_wrench_space``): one GraspWrenchSpace or None per grasp; Qhull then runs only
         for the None entries, so several tests on the same grasps pay for the hulls once.  Each
         is checked against the grasp's wrenches.
+      min_zone_rows: pad every grasp's zones to at least this many facets (rounded up to a
+        capacity bucket), so that calls with different hulls share one compiled kernel (a new
+        kernel shape compiles in 2-3 s); grasps that need more rows still get them.
     Returns:
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
@@ -198,9 +202,11 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     contact = default_contact() if contact is None else contact
     tws = default_tws() if tws is None else tws
     check_options(contact, tws, test, explore, strategy, obj)
-    for name, v in (("batch_size", batch_size), ("lanes", lanes), ("chunk", chunk)):
+    for name, v in (("batch_size", batch_size), ("lanes", lanes), ("chunk", chunk),
+                    ("min_zone_rows", 1 if min_zone_rows is None else min_zone_rows)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
+    r_min = bucket(min_zone_rows) if min_zone_rows is not None else 0
     if strategy == "auto":
         strategy = "frontier" if explore == "connected" else "dense"
     dtype = float_dtype(dtype)
@@ -224,7 +230,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     groups: dict = {}
     for i, p in enumerate(preps):
         if p.status == Status.OK:
-            groups.setdefault(p.zones.capacity, []).append(i)
+            Z, R = p.zones.capacity
+            groups.setdefault((Z, max(R, r_min)), []).append(i)
     if devices is None:
         devices = jax.local_device_count()
     if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
@@ -238,7 +245,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     for (Z, R), idx in sorted(plan_capacities(groups, lambda z, r: (F, z, r, K) in compiled).items()):
         for s0 in range(0, len(idx), batch_size):
             sub = idx[s0:s0 + batch_size]
-            ok, stats = runner.run([preps[i] for i in sub], batch_size, W64, wscale)
+            ok, stats = runner.run([preps[i] for i in sub], batch_size, W64, wscale, R)
             masks[sub] = ok
             n_host[sub] += stats["host_decisions"]
             n_lp[sub] += stats["lp_solves"]
@@ -352,13 +359,15 @@ class _Runner:
             self.Wd, self.nbd, *split, jnp.asarray(optimistic, bool))
         return _growth.Growth(*(x.reshape((-1,) + x.shape[2:]) for x in g[:3]), g.steps.max())
 
-    def run(self, preps, batch_size, W64, wscale):
-        """Region masks (b, N, S) of up to ``batch_size`` prepared OK grasps, and per-grasp counts."""
+    def run(self, preps, batch_size, W64, wscale, R=None):
+        """Region masks (b, N, S) of up to ``batch_size`` prepared OK grasps, and per-grasp counts.
+
+        ``R``: the zone row capacity of the kernel (at least every grasp's own; plan_capacities)."""
         b, N, S = len(preps), self.N, self.S
         F = -(-batch_size * N // self.devices) * self.devices
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
         Z = preps[0].zones.capacity[0]
-        R = max(p.zones.capacity[1] for p in preps)    # buckets may be merged (plan_capacities)
+        R = max([R or 0] + [p.zones.capacity[1] for p in preps])   # buckets may be merged (plan_capacities)
         K = preps[0].zones.normals.shape[-1]
         # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
         A = np.zeros((F, Z, R, K), self.dtype)

@@ -102,7 +102,7 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
     raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))
 
 
-def separated_from_origin(points: np.ndarray, iterations: int = 1000, rounds: int = 25) -> np.ndarray:
+def separated_from_origin(points: np.ndarray, iterations: int = 300, rounds: int = 25) -> np.ndarray:
     """Cheap proof that grasps are not force closure, for many grasps at once (host, numpy).
 
     A grasp is force closure iff the origin is inside the hull of its wrenches; a direction

@@ -19,7 +19,7 @@ import numpy as np
 
 from .gws import GraspWrenchSpace
 
-__all__ = ["SearchZones", "search_zones", "bucket", "PAD"]
+__all__ = ["SearchZones", "search_zones", "bucket", "rows_needed", "PAD"]
 
 PAD = -1e30
 
@@ -170,3 +170,10 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
     facets = np.full((n_fingers, Z, R), -1, dtype=np.int64)
     facets[fn, zn, slot] = fid
     return SearchZones(facets=facets, count=count.astype(np.int64), normals=gws.A, offsets=np.asarray(eps, np.float64))
+
+
+def rows_needed(gws: GraspWrenchSpace) -> int:
+    """The most facets incident to one hull vertex: the zone rows this grasp needs (before bucketing)."""
+    if gws.simplices.size == 0:
+        return 1
+    return int(np.bincount(gws.simplices.ravel()).max())
