@@ -497,3 +497,45 @@ def test_search_zones_gather_on_demand():
         untouched = np.ones(oute.shape, bool)
         untouched[1:N + 1, :, :R] = False
         assert np.all(oute[untouched] == 7.0) and np.all(outA[untouched] == 7.0)
+
+
+# ----------------------------------------------------------------------------- capacities
+
+def test_plan_capacities_merges_only_upwards():
+    """Every grasp runs at a capacity >= its own; rare small buckets merge up; compiled shapes are preferred."""
+    from icr_jax.batch import plan_capacities
+
+    groups = {(9, 256): [1, 2], (9, 384): list(range(10, 400)), (9, 512): [5, 6], (7, 96): [0]}
+    for compiled in (lambda z, r: False, lambda z, r: r == 384, lambda z, r: True):
+        plan = plan_capacities(groups, compiled)
+        placed = sorted(i for v in plan.values() for i in v)
+        assert placed == sorted(i for v in groups.values() for i in v)
+        for (z, r), idx in plan.items():
+            for i in idx:
+                (own,) = [k for k, v in groups.items() if i in v]
+                assert own[0] == z and own[1] <= r
+        assert max(r for z, r in plan if z == 9) == 512   # the largest need is always served
+    # nothing compiled: one compile beats four; everything compiled: no padding at all
+    assert len([k for k in plan_capacities(groups) if k[0] == 9]) == 1
+    assert set(plan_capacities(groups, lambda z, r: True)) == set(groups)
+
+
+def test_min_zone_rows_same_regions_one_shape():
+    """min_zone_rows pads zones (same regions) and makes grasps with different hulls share one kernel shape."""
+    from icr_jax import batch as bmod
+
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g, h = icr.random_grasps(obj, c, 4, 6, seed=4, return_hulls=True)
+    need = max(zmod.rows_needed(x) for x in h)
+    assert need == max(int(np.bincount(x.simplices.ravel()).max()) for x in h)
+    plain = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, test="primitive", hulls=h)
+    before = set(bmod._seen_shapes)
+    padded = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, test="primitive", hulls=h,
+                                   min_zone_rows=need + 200)
+    np.testing.assert_array_equal(plain.masks, padded.masks)
+    new = set(bmod._seen_shapes) - before
+    assert {k[5] for k in new} <= {zmod.bucket(need + 200)}
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(icr.InvalidOptionError, match="min_zone_rows"):
+            icr.compute_icr_batch(obj, g, contact=c, tws=TWS, min_zone_rows=bad)
