@@ -285,6 +285,15 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
     return masks, n_host, n_lp, t_kernel, t_host
 
 
+def _describe_contact(obj, contact) -> dict:
+    """contact.describe(), with the cone a planar object actually gets (always 2 edges)."""
+    d = contact.describe()
+    if obj.wrench_dim == 3 and "edges" in d:
+        d["edges_requested"] = d["edges"]
+        d["edges"] = 2
+    return d
+
+
 def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
     d = {
         "model": obj.name,
@@ -292,7 +301,7 @@ def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
         "origin": obj.origin_kind,
         "origin_point": [float(x) for x in obj.origin],
         "lambda": float(obj.lam),
-        "contact": contact.describe(),
+        "contact": _describe_contact(obj, contact),
         "tws": tws.describe(),
         "test": test,
         "explore": explore,

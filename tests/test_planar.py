@@ -11,6 +11,7 @@ from scipy.spatial import ConvexHull  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
 from icr_jax.errors import InvalidMeshError  # noqa: E402
+from conftest import model_path  # noqa: E402
 
 ROA_GRASP = [8, 22, 38, 52]   # bench/roa_ellipse.py: two fingers on each long side
 
@@ -276,3 +277,17 @@ def test_roa_suarez_collapses_on_ellipse():
     # over the sweep, Roa-Suarez never beats the primitive test
     for mu in (0.15, 0.2, 0.25, 0.35, 0.45):
         assert np.all(sizes(mu, "roa") <= sizes(mu, "primitive"))
+
+
+def test_planar_conditions_record_the_two_edge_cone():
+    """Results on a planar object say the cone had 2 edges (what was used), and what was asked for."""
+    obj = icr.ellipse()
+    res = icr.compute_icr(obj, [8, 22, 38, 52], contact=icr.Frictional(mu=0.5, edges=8),
+                          tws=icr.SphereTWS(1e-3))
+    assert res.conditions["contact"]["edges"] == 2
+    assert res.conditions["contact"]["edges_requested"] == 8
+    b = icr.compute_icr_batch(obj, [[8, 22, 38, 52]], contact=icr.Frictional(mu=0.5, edges=8),
+                              tws=icr.SphereTWS(1e-3))
+    assert b.conditions["contact"]["edges"] == 2
+    cup = icr.compute_icr(icr.load_object(model_path("cup"), center=None), [573, 916, 1152, 1551])
+    assert "edges_requested" not in cup.conditions["contact"]
