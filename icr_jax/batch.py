@@ -147,16 +147,21 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
                                  None, None, None, np.nan, 0.0)
         return prepare_grasp(W64, ids, tws, gws=hull)
 
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
-                                or threads < 1):
-        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
-    threads = threads or min(8, _cpu_count())
+    threads = _threads(threads)
     if all(h is not None for h in hulls):
         threads = 1  # no Qhull left to run: the rest is short numpy work that threads only slow down
     if threads == 1 or len(g) < 4:
         return [one(a) for a in zip(g, hulls)]
     with ThreadPoolExecutor(threads) as pool:
         return list(pool.map(one, zip(g, hulls), chunksize=max(1, len(g) // (4 * threads))))
+
+
+def _threads(threads) -> int:
+    """The host thread count asked for (validated), or the CPUs available, at most 8."""
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                or threads < 1):
+        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
+    return threads or min(8, _cpu_count())
 
 
 def _cpu_count():
@@ -464,10 +469,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
         raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")
     if not (isinstance(count, (int, np.integer)) and count >= 0):
         raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
-                                or threads < 1):
-        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
-    threads = threads or min(8, _cpu_count())
+    threads = _threads(threads)
     W64 = wrench_table(obj, contact)
     K = W64.shape[2]
     rng = np.random.default_rng(seed)

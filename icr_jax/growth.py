@@ -33,6 +33,7 @@ from jax import lax
 
 from .errors import InvalidOptionError
 from .inclusion import decide, decide_lanes
+from .zones import PAD
 
 __all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
 
@@ -130,7 +131,7 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     overflow = jnp.zeros((F + 1,), bool)
     Ap = jnp.concatenate([A, jnp.zeros((1,) + A.shape[1:], A.dtype)])
     # the idle row's zones are padding (PAD passes at once), so idle lanes cost no group work
-    ep = jnp.concatenate([e, jnp.full((1,) + e.shape[1:], -1e30, e.dtype)])
+    ep = jnp.concatenate([e, jnp.full((1,) + e.shape[1:], PAD, e.dtype)])
     bp = jnp.concatenate([band, jnp.zeros((1,), band.dtype)])
     ATp = jnp.swapaxes(Ap, 2, 3)                      # rows last, once (inclusion.decide_lanes)
     ovp = jnp.concatenate([overrides, jnp.zeros((1, S + 1), overrides.dtype)])

@@ -199,8 +199,9 @@ def resolve_on_host(test: str, W64: np.ndarray, zones: SearchZones, pairs) -> tu
     out, solves = [], 0
     finger_zones: dict = {}
     for n, s in pairs:
-        An, en = finger_zones.get(n) or finger_zones.setdefault(n, zones.finger(n))
-        ok, k = decide_host(test, An, en, W64[s], int(zones.count[n]))
+        if n not in finger_zones:
+            finger_zones[n] = zones.finger(n)
+        ok, k = decide_host(test, *finger_zones[n], W64[s], int(zones.count[n]))
         out.append((int(n), int(s), ok))
         solves += k
     return out, solves

@@ -47,16 +47,21 @@ class SearchZones(NamedTuple):
         """(Z, R): zone and facets-per-zone capacity."""
         return self.facets.shape[1], self.facets.shape[2]
 
-    def gather(self, dtype=np.float64, out_A=None, out_e=None):
-        """(A (N, Z, R, K), e (N, Z, R)) in ``dtype``; padded rows have A = 0, e = PAD.
-
-        ``out_A``/``out_e``: arrays of those shapes to fill instead of new ones.
-        """
+    def _tables(self, dtype):
+        """Normals and offsets with one padding row appended (A = 0, e = PAD): facet id -1 picks it."""
         H, K = self.normals.shape
         nA = np.zeros((H + 1, K), dtype)
         nA[:H] = self.normals
         ne = np.full(H + 1, PAD, dtype)
         ne[:H] = self.offsets
+        return nA, ne
+
+    def gather(self, dtype=np.float64, out_A=None, out_e=None):
+        """(A (N, Z, R, K), e (N, Z, R)) in ``dtype``; padded rows have A = 0, e = PAD.
+
+        ``out_A``/``out_e``: arrays of those shapes to fill instead of new ones.
+        """
+        nA, ne = self._tables(dtype)
         if out_A is None:
             return nA[self.facets], ne[self.facets]
         np.take(nA, self.facets, axis=0, out=out_A)
@@ -75,10 +80,8 @@ class SearchZones(NamedTuple):
 
     def finger(self, n: int):
         """(A (Z, R, K), e (Z, R)) of finger n's zones, float64."""
-        f = self.facets[n]
-        H = self.normals.shape[0]
-        return (np.concatenate([self.normals, np.zeros((1, self.normals.shape[1]))])[f],
-                np.concatenate([self.offsets, [PAD]])[f])
+        nA, ne = self._tables(np.float64)
+        return nA[self.facets[n]], ne[self.facets[n]]
 
 
 def bucket(n: int, base: int = 32) -> int:
