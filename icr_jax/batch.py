@@ -21,7 +21,8 @@ from . import growth as _growth
 from .contact import ContactModel
 from .errors import ICRError, InvalidGraspError, InvalidMeshError, InvalidOptionError
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
-                  default_tws, device_tables, float_dtype, prepare_grasp, raise_for, resolve_on_host)
+                  default_tws, device_tables, finish_on_host, float_dtype, prepare_grasp, raise_for,
+                  resolve_on_host)
 from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
@@ -241,7 +242,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         devices = jax.local_device_count()
     if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
         raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
-    runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices))
+    runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices),
+                     (obj.indptr, obj.indices))
     # per call the kernel holds (batch_size * N, S) masks and overrides: bound them
     batch_size = max(1, min(int(batch_size), (1 << 26) // (N * (S + 1))))
     F = -(-batch_size * N // runner.devices) * runner.devices
@@ -320,8 +322,9 @@ def _pmapped_grow(test, lanes, queue_capacity, chunk):
 class _Runner:
     """Runs sub-batches of prepared grasps through the kernels, re-deciding on the host."""
 
-    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, devices=1):
+    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, devices, graph):
         self.test, self.explore, self.strategy = test, explore, strategy
+        self.indptr, self.indices = graph                 # the mesh's CSR neighbour lists
         self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
         self.lanes, self.chunk, self.devices = lanes, chunk, devices
         self.Q = min(S, 2048)
@@ -357,7 +360,8 @@ class _Runner:
         D = self.devices
         if D <= 1:
             return _growth.grow_many(self.Wd, self.nbd, *args, test=self.test, lanes=self.lanes,
-                                     queue_capacity=self.Q, chunk=self.chunk, optimistic=optimistic)
+                                     queue_capacity=self.Q, chunk=self.chunk, optimistic=optimistic,
+                                     rows_last=True)
         # one pool of problems per device (run() makes F a multiple of D)
         split = [a.reshape((D, a.shape[0] // D) + a.shape[1:]) for a in args]
         g = _pmapped_grow(self.test, self.lanes, self.Q, self.chunk)(
@@ -374,14 +378,17 @@ class _Runner:
         Z = preps[0].zones.capacity[0]
         R = max([R or 0] + [p.zones.capacity[1] for p in preps])   # buckets may be merged (plan_capacities)
         K = preps[0].zones.normals.shape[-1]
-        # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
-        A = np.zeros((F, Z, R, K), self.dtype)
+        # gathered straight into the device dtype (padding problems: A = 0, e = PAD), and for
+        # the growth kernel straight into its rows-last layout (F, Z, K, R)
+        rows_last = self.explore == "connected" and self.strategy == "frontier"
+        A = np.zeros((F, Z, K, R) if rows_last else (F, Z, R, K), self.dtype)
         e = np.full((F, Z, R), PAD, self.dtype)
         seeds = np.full(F, S, np.int32)
         band = np.zeros(F)
         for j, p in enumerate(preps):
             r = p.zones.capacity[1]
-            p.zones.gather(self.dtype, A[j * N:(j + 1) * N, :, :r], e[j * N:(j + 1) * N, :, :r])
+            p.zones.gather(self.dtype, A[j * N:(j + 1) * N, ..., :r] if rows_last else A[j * N:(j + 1) * N, :, :r],
+                           e[j * N:(j + 1) * N, :, :r], rows_last=rows_last)
             seeds[j * N:(j + 1) * N] = p.grasp
             band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
         overrides = np.zeros((F, S + 1), np.int8)
@@ -404,6 +411,26 @@ class _Runner:
             t0 = time.perf_counter()
             optimistic = attempt >= PESSIMISTIC_RUNS
             changed = np.zeros(F, bool)
+            if self.explore == "connected" and self.strategy == "frontier" and not optimistic:
+                # finish each problem on the host (icr.finish_on_host); only the problems that
+                # would take too many host tests run again on the device
+                for f in np.unique(np.nonzero(und)[0]):
+                    j, n = divmod(int(f), N)
+                    m, decided, k = finish_on_host(self.test, W64, preps[j].zones, n, ok[f], und[f],
+                                                   self.indptr, self.indices)
+                    for s, passes in decided:
+                        overrides[f, s] = _growth.PASS if passes else _growth.FAIL
+                    host[j] += len(decided)
+                    lp[j] += k
+                    if m is None:
+                        changed[f] = True
+                    else:
+                        ok[f] = m
+                self.t_host += time.perf_counter() - t0
+                run = changed
+                if not run.any():
+                    break
+                continue
             for f in np.unique(np.nonzero(und)[0]):
                 j, n = divmod(int(f), N)
                 pairs = [(n, int(s)) for s in np.flatnonzero(und[f])]

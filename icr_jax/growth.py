@@ -82,7 +82,7 @@ def _lane_load(queue, tail, stamp, overflow, f, seed, nbr, S, Q, C):
 
 
 def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capacity, chunk=8,
-              optimistic=True) -> Growth:
+              optimistic=True, rows_last=False) -> Growth:
     """Breadth-first growth of F independent finger problems, on ``lanes`` persistent lanes.
 
     A finger problem is one finger of one grasp: its seed and its zones.  Each lane grows one
@@ -99,6 +99,9 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
       test: "primitive", "lp" or "roa".  lanes: L.  queue_capacity: Q.  chunk: C.
       optimistic: grow through undecided vertices (True) or stop at them (False); traced, so
         both kinds of run share one compiled kernel.
+      rows_last: A is given as (F, Z, K, R), the layout the kernel works in
+        (``SearchZones.gather(rows_last=True)`` fills it directly; otherwise it is transposed
+        here, a copy of every zone per call).
     Returns:
       Growth with member/undecided (F, S) and overflow (F,).
     """
@@ -106,12 +109,17 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
         # a zero chunk would never advance a queue (a hang); zero lanes would grow nothing
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
             raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
-    return _grow_many(W, nbr, seeds, A, e, overrides, band, jnp.asarray(optimistic, bool), test=test,
+    AT = A if rows_last else jnp.swapaxes(A, 2, 3)
+    if seeds.shape[0] == 0:
+        S = W.shape[0] - 1
+        return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
+    return _grow_many(W, nbr, seeds, AT, e, overrides, band, jnp.asarray(optimistic, bool), test=test,
                       lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
 
 
 @partial(jax.jit, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
-def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes, queue_capacity, chunk):
+def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes, queue_capacity, chunk):
+    """grow_many with the zones rows last: AT (F, Z, K, R)."""
     S = W.shape[0] - 1
     F = seeds.shape[0]
     L, Q, C = int(lanes), int(queue_capacity), int(chunk)
@@ -129,23 +137,23 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     member = jnp.zeros((F + 1, S + 1), bool).at[lane_f, seeds_p[lane_f]].set(True)
     und = jnp.zeros((F + 1, S + 1), bool)
     overflow = jnp.zeros((F + 1,), bool)
-    Ap = jnp.concatenate([A, jnp.zeros((1,) + A.shape[1:], A.dtype)])
-    # the idle row's zones are padding (PAD passes at once), so idle lanes cost no group work
-    ep = jnp.concatenate([e, jnp.full((1,) + e.shape[1:], PAD, e.dtype)])
-    bp = jnp.concatenate([band, jnp.zeros((1,), band.dtype)])
-    ATp = jnp.swapaxes(Ap, 2, 3)                      # rows last, once (inclusion.decide_lanes)
-    ovp = jnp.concatenate([overrides, jnp.zeros((1, S + 1), overrides.dtype)])
+
+    def lane_zones(f):
+        # a lane's copy of its problem's zones; an idle lane (f = F) gets padding (PAD passes
+        # at once, so idle lanes cost no stage-3 work)
+        g = jnp.minimum(f, F - 1)
+        return AT[g], jnp.where(f < F, e[g], PAD), band[g]
 
     def take(q, h, t):
         ids = lax.dynamic_slice(q, (h,), (C,))
         valid = h + jnp.arange(C, dtype=jnp.int32) < t
         return jnp.where(valid, ids, S), valid
 
-    def test_lanes(queue, head, tail, lane_f):
+    def test_lanes(queue, head, tail, lane_f, zl):
         ids, valid = jax.vmap(take)(queue, head, tail)              # (L, C)
-        passes, decided = decide_lanes(test, Ap[lane_f], ep[lane_f], W[ids], bp[lane_f], valid=valid,
-                                       AT=ATp[lane_f])
-        o = ovp[lane_f[:, None], ids]
+        ATl, el, bl = zl
+        passes, decided = decide_lanes(test, None, el, W[ids], bl, valid=valid, AT=ATl)
+        o = overrides[jnp.minimum(lane_f, F - 1)[:, None], ids]   # idle lanes: no valid ids
         unsure = valid & ~decided & (o == UNKNOWN)
         guess = jnp.where(optimistic, passes | ~decided, passes)
         ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess)) & valid
@@ -160,9 +168,17 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
     def cond(c):
         return jnp.any(c[0] < F)
 
+    def load_zones(zl, done, new_f):
+        # only the lanes that took a new problem copy its zones (a gather of every lane's
+        # zones each step would copy L Z R K values per step, as much as the test reads)
+        def one(l, zl):
+            return lax.cond(done[l], lambda z: tuple(b.at[l].set(v) for b, v in zip(z, lane_zones(new_f[l]))),
+                            lambda z: z, zl)
+        return lax.fori_loop(0, L, one, zl)
+
     def body(c):
-        lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps = c
-        ids, ok, unsure = test_lanes(queue, head, tail, lane_f)
+        lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps, zl = c
+        ids, ok, unsure = test_lanes(queue, head, tail, lane_f, zl)
         rows = lane_f[:, None]
         member = member.at[rows, ids].set(member[rows, ids] | ok)
         und = und.at[rows, ids].set(und[rows, ids] | unsure)
@@ -182,11 +198,12 @@ def _grow_many(W, nbr, seeds, A, e, overrides, band, optimistic, *, test, lanes,
         stamp = stamp.at[jnp.arange(L), seed_new].set(new_f + 1)
         queue, tail, stamp, ovf = reload(queue, tail, stamp, ovf & ~done, new_f + 1, nbr[seed_new])
         member = member.at[new_f, seed_new].set(True)
+        zl = load_zones(zl, done, new_f)
         lane_f = new_f
-        return lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps + 1
+        return lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps + 1, zl
 
     init = (lane_f, queue, head, tail, stamp, ovf, member, und, overflow,
-            jnp.int32(min(L, F)), jnp.int32(0))
+            jnp.int32(min(L, F)), jnp.int32(0), jax.vmap(lane_zones)(lane_f))
     out = lax.while_loop(cond, body, init)
     member, und, overflow, steps = out[6], out[7], out[8], out[10]
     return Growth(member[:F, :S], und[:F, :S], overflow[:F], steps)

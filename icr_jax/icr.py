@@ -207,6 +207,53 @@ def resolve_on_host(test: str, W64: np.ndarray, zones: SearchZones, pairs) -> tu
     return out, solves
 
 
+# host tests one finish_on_host may spend on one finger problem before it hands the problem
+# back to the device (a rerun with the host's decisions as overrides)
+HOST_GROWTH_LIMIT = 64
+
+
+def finish_on_host(test: str, W64: np.ndarray, zones: SearchZones, n: int, member: np.ndarray,
+                   undecided: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
+                   limit: Optional[int] = None):
+    """Decide a finger problem's undecided vertices in float64 and finish its growth on the host.
+
+    ``member``/``undecided`` (S,) come from a *pessimistic* frontier run (undecided vertices
+    neither joined nor grown through) without overflow.  Every neighbour of a member was
+    tested by that run, so a vertex outside member | N(member) is untested, and inside it
+    everything but the undecided vertices is a certain fail.  The undecided ones are decided
+    here; the growth goes on from those that pass, testing (on the host, exactly) only the
+    untested neighbours.  The connected region does not depend on the order of the search,
+    so the result is the one a device rerun with these decisions would give, without the
+    rerun (which repeats the whole problem's growth for one vertex).
+
+    Returns (member (S,) or None if more than ``limit`` (default HOST_GROWTH_LIMIT) host tests
+    would be needed, the decisions [(vertex, passes)] made, LP solves).
+    """
+    limit = HOST_GROWTH_LIMIT if limit is None else limit
+    A, e = zones.finger(n)
+    count = int(zones.count[n])
+    m = member.copy()
+    members = np.flatnonzero(m)
+    tested = m.copy()
+    tested[indices[np.concatenate([np.arange(indptr[v], indptr[v + 1]) for v in members])]] = True
+    todo = [int(v) for v in np.flatnonzero(undecided)]
+    decisions, solves = [], 0
+    while todo:
+        if len(decisions) >= limit:
+            return None, decisions, solves
+        v = todo.pop(0)
+        passes, k = decide_host(test, A, e, W64[v], count)
+        decisions.append((v, passes))
+        solves += k
+        if passes:
+            m[v] = True
+            for w in indices[indptr[v]:indptr[v + 1]]:
+                if not tested[w]:
+                    tested[w] = True
+                    todo.append(int(w))
+    return m, decisions, solves
+
+
 def _grow(test, explore, strategy, Wd, nbd, seeds, A, e, overrides, band, S, queue_capacity, chunk,
           optimistic=True):
     """One device pass.  Returns (member (N,S) np bool, undecided (N,S) np bool)."""
@@ -264,6 +311,25 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
         if not und.any():
             break
         t0 = time.perf_counter()
+        if explore == "connected" and strategy == "frontier" and not optimistic:
+            # finish each problem on the host; only those that would take too many host tests
+            # run again on the device
+            again = False
+            ok = np.array(ok)
+            for n in np.unique(np.nonzero(und)[0]):
+                m, decided, k = finish_on_host(test, W64, zones, int(n), ok[n], und[n], obj.indptr, obj.indices)
+                for s, passes in decided:
+                    overrides[n, s] = _growth.PASS if passes else _growth.FAIL
+                n_host += len(decided)
+                n_lp += k
+                if m is None:
+                    again = True
+                else:
+                    ok[n] = m
+            t_host += time.perf_counter() - t0
+            if not again:
+                break
+            continue
         pairs = np.argwhere(und)
         decided, k = resolve_on_host(test, W64, zones, pairs)
         for n, s, passes in decided:

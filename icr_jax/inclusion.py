@@ -175,7 +175,10 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     if test not in TESTS:
         raise ValueError(f"unknown test {test!r}")
     lp = test == "lp"
-    L, Z, R, K = A.shape
+    if AT is None:
+        L, Z, R, K = A.shape
+    else:
+        L, Z, K, R = AT.shape
     C, M = Wc.shape[1], Wc.shape[2]
     R0 = min(int(key_rows), R)
     thr = LP_THRESHOLD if lp else 0.0
@@ -185,7 +188,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
 
     # rows last: the products below are written as sums over k of broadcast products, which
     # XLA fuses with the reductions over rows (an einsum would materialise every value first)
-    AT = jnp.swapaxes(A, 2, 3) if AT is None else AT             # (L, Z, K, R)
+    AT = jnp.swapaxes(A, 2, 3) if AT is None else AT             # (L, Z, K, R); A unused then
 
     # stage 1: key rows, every column
     GA = e[:, None, :, None, :R0]

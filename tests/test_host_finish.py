@@ -1,0 +1,158 @@
+"""Host completion of the growth (``icr.finish_on_host``) and the kernel's data path.
+
+After a pessimistic frontier run, the undecided vertices are decided on the host and the
+growth goes on from those that pass, on the host, instead of a device rerun.  Checked here:
+
+* against the exact region computed independently of the growth code (every vertex decided by
+  the float64 host test, then the seed's connected component by a plain BFS), from pessimistic
+  states cut at the vertex whose loss cuts off the most of the region;
+* the ``limit``: more host tests than allowed hands the problem back (None, with the decisions
+  made so far, which the device rerun then uses as overrides);
+* in ``compute_icr_batch`` and ``compute_icr``: with the host completion disabled (every
+  problem with an undecided vertex rerun on the device) the regions are the same.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pytest
+
+import icr_jax as icr
+from icr_jax import icr as core
+from icr_jax.inclusion import decide_host
+from icr_jax.wrenches import wrench_table
+
+from conftest import icr_obj
+
+CONTACT = icr.Frictional(mu=0.5, edges=8, centre_wrench=True)
+TWS = icr.InsphereTWS(0.75)
+
+
+@pytest.fixture(scope="module")
+def cup():
+    return icr_obj("cup")
+
+
+def _component(seed, ok, indptr, indices):
+    """Plain BFS: the vertices of ``ok`` connected to ``seed`` (seed always in)."""
+    seen = {seed}
+    q = deque([seed])
+    while q:
+        v = q.popleft()
+        for w in indices[indptr[v]:indptr[v + 1]]:
+            w = int(w)
+            if w not in seen and ok[w]:
+                seen.add(w)
+                q.append(w)
+    m = np.zeros(ok.shape, bool)
+    m[list(seen)] = True
+    return m
+
+
+@pytest.fixture(scope="module")
+def exact(cup):
+    """(prep, W64, per finger: (pass mask of every vertex, exact region)) for two cup grasps."""
+    W64 = wrench_table(cup, CONTACT)
+    out = []
+    for g in icr.random_grasps(cup, CONTACT, 4, 2, seed=5):
+        prep = core.prepare_grasp(W64, g, TWS)
+        fingers = []
+        for n in range(4):
+            A, e = prep.zones.finger(n)
+            ok = np.array([decide_host("primitive", A, e, W64[s], int(prep.zones.count[n]))[0]
+                           for s in range(cup.num_points)])
+            fingers.append((ok, _component(int(g[n]), ok, cup.indptr, cup.indices)))
+        out.append((prep, W64, fingers))
+    return out
+
+
+def _states(region, seed, ok, indptr, indices):
+    """Pessimistic states (vertices lost, member, undecided) a device run may leave: every
+    neighbour of the seed undecided (the host grows the whole region), and one region vertex u
+    undecided, for the three u whose loss cuts off the most."""
+    nb = indices[indptr[seed]:indptr[seed + 1]]
+    member = np.zeros_like(region)
+    member[seed] = True
+    und = np.zeros_like(region)
+    und[nb] = True
+    states = [(int(region.sum()) - 1, member, und)]
+    cuts = []
+    for u in np.flatnonzero(region):
+        if u == seed:
+            continue
+        okc = ok.copy()
+        okc[u] = False
+        member = _component(seed, okc, indptr, indices)
+        und = np.zeros_like(region)
+        und[u] = True
+        cuts.append((int(region.sum() - member.sum()), member, und))
+    cuts.sort(key=lambda t: -t[0])
+    return states + cuts[:3]
+
+
+def test_finish_on_host_recovers_the_exact_region(cup, exact):
+    checked = 0
+    for prep, W64, fingers in exact:
+        for n, (ok, region) in enumerate(fingers):
+            seed = int(prep.grasp[n])
+            for lost, member, und in _states(region, seed, ok, cup.indptr, cup.indices):
+                m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, n, member, und,
+                                                    cup.indptr, cup.indices, limit=10_000)
+                assert m is not None
+                np.testing.assert_array_equal(m, region)
+                first = {v for v, _ in decided[:int(und.sum())]}
+                assert first == set(np.flatnonzero(und).tolist())    # the undecided ones first
+                # every lost vertex was decided (passed) on the host, and nothing twice
+                assert sum(p for _, p in decided) == lost
+                assert len({v for v, _ in decided}) == len(decided)
+                checked += 1
+    assert checked >= 20
+
+
+def test_finish_on_host_hands_back_over_the_limit(cup, exact):
+    # the largest region of these grasps
+    prep, W64, fingers, n = max(((p, w, f, n) for p, w, f in exact for n in range(4)),
+                                key=lambda t: t[2][t[3]][1].sum())
+    ok, region = fingers[n]
+    seed = int(prep.grasp[n])
+    lost, member, und = _states(region, seed, ok, cup.indptr, cup.indices)[0]
+    assert lost >= 3
+    limit = int(und.sum()) + 1
+    m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, n, member, und,
+                                        cup.indptr, cup.indices, limit=limit)
+    assert m is None and len(decided) == limit
+    m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, n, member, und,
+                                        cup.indptr, cup.indices, limit=0)
+    assert m is None and decided == []
+
+
+def test_failing_undecided_vertex_changes_nothing(cup, exact):
+    prep, W64, fingers = exact[0]
+    ok, region = fingers[0]
+    # a boundary vertex of the region (a neighbour that fails), reported undecided
+    nb = np.zeros_like(region)
+    for v in np.flatnonzero(region):
+        nb[cup.indices[cup.indptr[v]:cup.indptr[v + 1]]] = True
+    u = int(np.flatnonzero(nb & ~region)[0])
+    und = np.zeros_like(region)
+    und[u] = True
+    m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, 0, region, und, cup.indptr, cup.indices)
+    np.testing.assert_array_equal(m, region)
+    assert decided == [(u, False)]
+
+
+@pytest.mark.parametrize("test", ["primitive", "lp"])
+def test_regions_same_without_host_completion(cup, monkeypatch, test):
+    """Every problem with undecided vertices rerun on the device (limit 0) gives the same regions."""
+    grasps = icr.random_grasps(cup, CONTACT, 4, 48, seed=0)
+    kw = dict(contact=CONTACT, tws=TWS, test=test)
+    with_host = icr.compute_icr_batch(cup, grasps, **kw)
+    assert with_host.host_decisions.sum() > 0      # these grasps do have undecided vertices
+    monkeypatch.setattr(core, "HOST_GROWTH_LIMIT", 0)
+    rerun = icr.compute_icr_batch(cup, grasps, **kw)
+    np.testing.assert_array_equal(with_host.masks, rerun.masks)
+    i = int(np.argmax(with_host.host_decisions))
+    single = icr.compute_icr(cup, grasps[i], **kw)
+    for n, reg in enumerate(single.regions):
+        assert set(np.flatnonzero(with_host.masks[i, n])) == set(int(v) for v in reg)
