@@ -27,7 +27,7 @@ from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
-from .zones import PAD, bucket
+from .zones import PAD, ZoneTable, bucket, zone_table
 
 __all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
 
@@ -176,7 +176,7 @@ def _cpu_count():
 def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
                       tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
-                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 8, throw: bool = False,
+                      threads: Optional[int] = None, chunk: int = 8, lanes: int = 16, throw: bool = False,
                       dtype=None, devices: Optional[int] = None, hulls=None,
                       min_zone_rows: Optional[int] = None) -> BatchResult:
     """Independent contact regions of many grasps at once.
@@ -188,7 +188,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         that the per-call (grasps x fingers x vertices) masks stay under 2^26 entries on big meshes.
       threads: host threads for Qhull (default: the CPUs available, at most 8).
       chunk: vertices per finger tested per growth step.
-      lanes: finger problems grown side by side in the kernel (growth.grow_many).
+      lanes: finger problems grown side by side in the kernel (growth.grow_many).  16 (with chunk
+        8): on 128 cup grasps 15-20% less kernel time than 8 lanes, about as fast as 24 or 32.
       throw: raise the first non-OK grasp's ICRError instead of reporting it.
       dtype: device dtype (float32 default, or float64); the regions are the same either way.
       devices: JAX devices to spread the finger problems over (default: all local devices;
@@ -316,7 +317,7 @@ def plan_capacities(groups: dict, is_compiled=lambda z, r: False, compile_s: flo
 def _pmapped_grow(test, lanes, queue_capacity, chunk):
     """grow_many mapped over devices: W and nbr replicated, the problem arrays split."""
     f = partial(_growth._grow_many, test=test, lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
-    return jax.pmap(f, in_axes=(None, None, 0, 0, 0, 0, 0, None))
+    return jax.pmap(f, in_axes=(None, None, 0, ZoneTable(0, None, None), None, 0, 0, None))
 
 
 class _Runner:
@@ -332,11 +333,12 @@ class _Runner:
 
     def _kernel(self, seeds, A, e, overrides, band, optimistic=True):
         """(ok, undecided), each (F, S) numpy, for flattened finger problems."""
-        key = (self.test, self.explore, self.strategy) + A.shape + (self.Q, self.lanes, self.chunk)
+        shape = A.facets.shape if isinstance(A, ZoneTable) else A.shape
+        key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk)
         t0 = time.perf_counter()
         if self.explore == "connected" and self.strategy == "frontier":
             while True:
-                g = self._grow(seeds, A, e, overrides, band, optimistic)
+                g = self._grow(seeds, A, overrides, band, optimistic)
                 if not bool(np.any(g.overflow)):
                     ok, und = np.array(g.member), np.array(g.undecided)
                     break
@@ -354,18 +356,21 @@ class _Runner:
             self.t_compile += dt
         return ok, und
 
-    def _grow(self, seeds, A, e, overrides, band, optimistic):
-        args = (jnp.asarray(seeds), jnp.asarray(A, self.dtype), jnp.asarray(e, self.dtype),
-                jnp.asarray(overrides), jnp.asarray(band, self.dtype))
+    def _grow(self, seeds, table, overrides, band, optimistic):
+        """One frontier run; ``table`` is the sub-batch's ZoneTable (on the device)."""
+        seeds, overrides = jnp.asarray(seeds), jnp.asarray(overrides)
         D = self.devices
         if D <= 1:
-            return _growth.grow_many(self.Wd, self.nbd, *args, test=self.test, lanes=self.lanes,
-                                     queue_capacity=self.Q, chunk=self.chunk, optimistic=optimistic,
-                                     rows_last=True)
-        # one pool of problems per device (run() makes F a multiple of D)
-        split = [a.reshape((D, a.shape[0] // D) + a.shape[1:]) for a in args]
+            return _growth.grow_many(self.Wd, self.nbd, seeds, table, None, overrides, band, test=self.test,
+                                     lanes=self.lanes, queue_capacity=self.Q, chunk=self.chunk,
+                                     optimistic=optimistic)
+        # one pool of problems per device (run() makes F a multiple of D); the facet table is
+        # replicated, the problems' ids into it are split
+        def split(a):
+            return a.reshape((D, a.shape[0] // D) + a.shape[1:])
         g = _pmapped_grow(self.test, self.lanes, self.Q, self.chunk)(
-            self.Wd, self.nbd, *split, jnp.asarray(optimistic, bool))
+            self.Wd, self.nbd, split(seeds), table._replace(facets=split(table.facets)), None,
+            split(overrides), split(band), jnp.asarray(optimistic, bool))
         return _growth.Growth(*(x.reshape((-1,) + x.shape[2:]) for x in g[:3]), g.steps.max())
 
     def run(self, preps, batch_size, W64, wscale, R=None):
@@ -378,19 +383,22 @@ class _Runner:
         Z = preps[0].zones.capacity[0]
         R = max([R or 0] + [p.zones.capacity[1] for p in preps])   # buckets may be merged (plan_capacities)
         K = preps[0].zones.normals.shape[-1]
-        # gathered straight into the device dtype (padding problems: A = 0, e = PAD), and for
-        # the growth kernel straight into its rows-last layout (F, Z, K, R)
-        rows_last = self.explore == "connected" and self.strategy == "frontier"
-        A = np.zeros((F, Z, K, R) if rows_last else (F, Z, R, K), self.dtype)
-        e = np.full((F, Z, R), PAD, self.dtype)
         seeds = np.full(F, S, np.int32)
         band = np.zeros(F)
         for j, p in enumerate(preps):
-            r = p.zones.capacity[1]
-            p.zones.gather(self.dtype, A[j * N:(j + 1) * N, ..., :r] if rows_last else A[j * N:(j + 1) * N, :, :r],
-                           e[j * N:(j + 1) * N, :, :r], rows_last=rows_last)
             seeds[j * N:(j + 1) * N] = p.grasp
             band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
+        if self.explore == "connected" and self.strategy == "frontier":
+            # the growth kernel gathers a lane's zones from facet ids when the lane takes a
+            # problem: a third of the data of the padded zones to send
+            A, e = zone_table([p.zones for p in preps], F, Z, R, self.dtype), None
+        else:
+            # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
+            A = np.zeros((F, Z, R, K), self.dtype)
+            e = np.full((F, Z, R), PAD, self.dtype)
+            for j, p in enumerate(preps):
+                r = p.zones.capacity[1]
+                p.zones.gather(self.dtype, A[j * N:(j + 1) * N, :, :r], e[j * N:(j + 1) * N, :, :r])
         overrides = np.zeros((F, S + 1), np.int8)
         host = np.zeros(b, np.int64)
         lp = np.zeros(b, np.int64)
@@ -400,8 +408,7 @@ class _Runner:
         for attempt in range(MAX_RUNS):
             # only problems with open decisions run again; the others keep their masks
             if attempt == 0:  # to the device once per sub-batch, not once per rerun
-                A, e, band = (jnp.asarray(A, self.dtype), jnp.asarray(e, self.dtype),
-                              jnp.asarray(band, self.dtype))
+                (A, e), band = jax.device_put((A, e)), jnp.asarray(band, self.dtype)
             new_ok, und = self._kernel(np.where(run, seeds, S).astype(np.int32), A, e, overrides, band,
                                        optimistic=attempt >= PESSIMISTIC_RUNS)
             ok[run] = new_ok[run]
@@ -502,6 +509,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     rng = np.random.default_rng(seed)
     max_tries = max_tries if max_tries is not None else 200 * count + 1000
     out, hulls, tries = [], [], 0
+    kept = hulled = 0
     # a separated candidate has every b <= 0, so it could only be kept with min_radius < 0
     prefilter = min_radius >= 0
 
@@ -528,13 +536,23 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
             todo = np.ones(n_draw, bool)
             if prefilter:
                 todo = ~separated_from_origin(W64[cands].reshape(n_draw, -1, K))
-            got = [None] * n_draw
+            # Qhull the candidates in draw order, a chunk at a time, and stop once enough are kept:
+            # a batch draws several times what it needs (the grasps kept are the first force-
+            # closure ones in draw order, exactly as if every candidate were tested), so hulls
+            # of candidates after the last one kept would be wasted (measured: 40-60% of them)
             idx = np.flatnonzero(todo)
-            for j, h in zip(idx, pool.map(hull, cands[idx], chunksize=max(1, idx.size // (4 * threads)))):
-                got[j] = h
-            for c, h in zip(cands, got):
-                if h is not None and len(out) < count:
-                    out.append(c)
-                    hulls.append(h)
+            pos = 0
+            while pos < idx.size and len(out) < count:
+                rate = (kept + 1) / (hulled + 1)          # running acceptance of Qhull'd candidates
+                k = int(min(idx.size - pos, max(4 * threads, np.ceil(1.2 * (count - len(out)) / rate))))
+                chunk = idx[pos:pos + k]
+                pos += k
+                for j, h in zip(chunk, pool.map(hull, cands[chunk], chunksize=max(1, k // (4 * threads)))):
+                    hulled += 1
+                    if h is not None:
+                        kept += 1
+                        if len(out) < count:
+                            out.append(cands[j])
+                            hulls.append(h)
     grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
     return (grasps, hulls) if return_hulls else grasps

@@ -33,7 +33,7 @@ from jax import lax
 
 from .errors import InvalidOptionError
 from .inclusion import decide, decide_lanes
-from .zones import PAD
+from .zones import PAD, ZoneTable
 
 __all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
 
@@ -93,7 +93,8 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
       W: (S+1, M, K) primitive wrenches plus one sentinel row.
       nbr: (S+1, D) int32 neighbour table padded with the sentinel S (row S all sentinel).
       seeds: (F,) int32 seed vertex of each problem.
-      A: (F, Z, R, K), e: (F, Z, R) padded zones of each problem's finger (zones.py).
+      A: (F, Z, R, K), e: (F, Z, R) padded zones of each problem's finger (zones.py); or A a
+        ``zones.ZoneTable`` (facet ids into one table, the least data to send) and e None.
       overrides: (F, S+1) int8 host decisions (UNKNOWN / PASS / FAIL).
       band: (F,) decision margins (inclusion.band_for).
       test: "primitive", "lp" or "roa".  lanes: L.  queue_capacity: Q.  chunk: C.
@@ -109,7 +110,12 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
         # a zero chunk would never advance a queue (a hang); zero lanes would grow nothing
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
             raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
-    AT = A if rows_last else jnp.swapaxes(A, 2, 3)
+    if isinstance(A, ZoneTable):
+        if e is not None:
+            raise InvalidOptionError("with a ZoneTable, e must be None (the table holds the offsets)")
+        AT = ZoneTable(*(jnp.asarray(x) for x in A))
+    else:
+        AT = A if rows_last else jnp.swapaxes(A, 2, 3)
     if seeds.shape[0] == 0:
         S = W.shape[0] - 1
         return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
@@ -119,7 +125,7 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
 
 @partial(jax.jit, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
 def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes, queue_capacity, chunk):
-    """grow_many with the zones rows last: AT (F, Z, K, R)."""
+    """grow_many with the zones rows last, AT (F, Z, K, R) and e (F, Z, R), or in a ZoneTable (e None)."""
     S = W.shape[0] - 1
     F = seeds.shape[0]
     L, Q, C = int(lanes), int(queue_capacity), int(chunk)
@@ -142,7 +148,12 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
         # a lane's copy of its problem's zones; an idle lane (f = F) gets padding (PAD passes
         # at once, so idle lanes cost no stage-3 work)
         g = jnp.minimum(f, F - 1)
-        return AT[g], jnp.where(f < F, e[g], PAD), band[g]
+        if isinstance(AT, ZoneTable):
+            ids = AT.facets[g]                                       # (Z, R)
+            a, ee = jnp.swapaxes(AT.normals[ids], 1, 2), AT.offsets[ids]
+        else:
+            a, ee = AT[g], e[g]
+        return a, jnp.where(f < F, ee, PAD), band[g]
 
     def take(q, h, t):
         ids = lax.dynamic_slice(q, (h,), (C,))

@@ -19,7 +19,7 @@ import numpy as np
 
 from .gws import GraspWrenchSpace
 
-__all__ = ["SearchZones", "search_zones", "bucket", "rows_needed", "PAD"]
+__all__ = ["SearchZones", "ZoneTable", "search_zones", "zone_table", "table_rows", "bucket", "rows_needed", "PAD"]
 
 PAD = -1e30
 
@@ -93,6 +93,56 @@ class SearchZones(NamedTuple):
         """(A (Z, R, K), e (Z, R)) of finger n's zones, float64."""
         nA, ne = self._tables(np.float64)
         return nA[self.facets[n]], ne[self.facets[n]]
+
+
+class ZoneTable(NamedTuple):
+    """Zones of F finger problems as facet ids into one shared table (what the growth kernel
+    gathers a lane's zones from when the lane takes a problem).
+
+    Sending ids and the facets once is 3x less data than the padded (F, Z, R, K) zones, and
+    the host-to-device copy of a sub-batch's zones was a large part of its time.
+
+    Attributes:
+      facets: (F, Z, R) int32 row ids into ``normals``/``offsets``; padded rows point at the
+        last row (A = 0, e = PAD).
+      normals: (H, K) facet normals, offsets: (H,) their eps; H = table_rows(F, Z, R, K).
+    """
+
+    facets: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+
+
+def table_rows(F: int, Z: int, R: int, K: int) -> int:
+    """Rows of a ZoneTable that always suffice for F problems of capacity (Z, R).
+
+    Every facet of a grasp's hull is a simplex of K points, each a GWS vertex whose zone holds
+    it: a grasp's H facets fill H K zone rows, so the grasps of F problems (whole grasps) have
+    at most F Z R / K facets.  One more row is the padding row.
+    """
+    return F * Z * R // K + 1
+
+
+def zone_table(zone_list, F: int, Z: int, R: int, dtype) -> ZoneTable:
+    """Pack the zones of whole grasps (``zone_list``: SearchZones of N fingers each, capacity at
+    most (Z, R)) into a ZoneTable of F problems; problems beyond the grasps are padding."""
+    K = zone_list[0].normals.shape[1] if zone_list else 1
+    H = table_rows(F, Z, R, K)
+    pad = H - 1
+    facets = np.full((F, Z, R), pad, np.int32)
+    normals = np.zeros((H, K), dtype)
+    offsets = np.full(H, PAD, dtype)
+    f0 = h0 = 0
+    for z in zone_list:
+        n, zc, rc = z.facets.shape
+        h = z.normals.shape[0]
+        normals[h0:h0 + h] = z.normals
+        offsets[h0:h0 + h] = z.offsets
+        facets[f0:f0 + n, :zc, :rc] = np.where(z.facets >= 0, z.facets + h0, pad)
+        f0 += n
+        h0 += h
+    assert h0 <= pad, "table_rows bound violated"
+    return ZoneTable(facets, normals, offsets)
 
 
 def bucket(n: int, base: int = 32) -> int:

@@ -156,3 +156,64 @@ def test_regions_same_without_host_completion(cup, monkeypatch, test):
     single = icr.compute_icr(cup, grasps[i], **kw)
     for n, reg in enumerate(single.regions):
         assert set(np.flatnonzero(with_host.masks[i, n])) == set(int(v) for v in reg)
+
+
+# ----------------------------------------------------------------------------- the zone table
+
+def _problems(cup, count, seed, dtype=np.float32):
+    from icr_jax.batch import device_tables, prepare_batch
+    grasps = icr.random_grasps(cup, CONTACT, 4, count, seed=seed)
+    preps = prepare_batch(cup, grasps, CONTACT, TWS, None, None)
+    Wd, nbd, wscale = device_tables(cup, CONTACT, dtype)
+    Z = max(p.zones.capacity[0] for p in preps)
+    R = max(p.zones.capacity[1] for p in preps)
+    return preps, Wd, nbd, wscale, Z, R
+
+
+def test_zone_table_gives_the_dense_zones_growth(cup):
+    """grow_many from a ZoneTable (facet ids, gathered per lane) equals grow_many from the padded
+    (F, Z, R, K) zones, including padding problems and the overrides."""
+    import jax.numpy as jnp
+    from icr_jax import growth, zones as zmod
+    from icr_jax.icr import decision_band
+    preps, Wd, nbd, wscale, Z, R = _problems(cup, 5, 3)
+    N, S = 4, cup.num_points
+    F = len(preps) * N + 3                        # three padding problems
+    K = preps[0].zones.normals.shape[1]
+    A = np.zeros((F, Z, R, K), np.float32)
+    e = np.full((F, Z, R), zmod.PAD, np.float32)
+    seeds = np.full(F, S, np.int32)
+    band = np.zeros(F, np.float32)
+    for j, p in enumerate(preps):
+        z, r = p.zones.capacity
+        a, ee = p.zones.gather(np.float32)
+        A[j * N:(j + 1) * N, :z, :r], e[j * N:(j + 1) * N, :z, :r] = a, ee
+        seeds[j * N:(j + 1) * N] = p.grasp
+        band[j * N:(j + 1) * N] = decision_band(np.float32, wscale, p.eps)
+    overrides = np.zeros((F, S + 1), np.int8)
+    overrides[1, cup.indices[cup.indptr[seeds[1]]]] = growth.FAIL     # one forced decision
+    table = zmod.zone_table([p.zones for p in preps], F, Z, R, np.float32)
+    assert sum(p.zones.normals.shape[0] for p in preps) < zmod.table_rows(F, Z, R, K)
+    kw = dict(test="primitive", lanes=6, queue_capacity=S, chunk=8, optimistic=False)
+    dense = growth.grow_many(Wd, nbd, jnp.asarray(seeds), jnp.asarray(A), jnp.asarray(e), jnp.asarray(overrides),
+                             jnp.asarray(band), **kw)
+    tab = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, jnp.asarray(overrides), jnp.asarray(band), **kw)
+    for a, b in zip(dense[:3], tab[:3]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert np.asarray(dense.member)[:len(preps) * N].sum() > len(preps) * N      # regions beyond the seeds
+    with pytest.raises(icr.InvalidOptionError, match="e must be None"):
+        growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(e), jnp.asarray(overrides),
+                         jnp.asarray(band), **kw)
+
+
+@pytest.mark.parametrize("n_fingers,edges", [(3, 4), (3, 6), (4, 8), (5, 10)])
+def test_table_rows_bound_is_the_zone_row_count(n_fingers, edges):
+    """A grasp's facets fill exactly H K zone rows (each facet is a simplex of K GWS vertices),
+    which is what table_rows relies on; checked on cup grasps of several sizes."""
+    cup = icr_obj("cup")
+    contact = icr.Frictional(mu=0.6, edges=edges, centre_wrench=True)
+    from icr_jax.batch import prepare_batch
+    grasps = icr.random_grasps(cup, contact, n_fingers, 4, seed=n_fingers)
+    for p in prepare_batch(cup, grasps, contact, TWS, None, None):
+        H, K = p.zones.normals.shape
+        assert int((p.zones.facets >= 0).sum()) == H * K
