@@ -136,12 +136,15 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype) -> ZoneTable:
     for z in zone_list:
         n, zc, rc = z.facets.shape
         h = z.normals.shape[0]
+        if h0 + h > pad or f0 + n > F or zc > Z or rc > R:
+            # cannot happen for whole grasps of capacity (Z, R) (table_rows); checked so that a
+            # misuse fails loudly instead of mixing zones
+            raise ValueError(f"zone_table: zones do not fit {F} problems of capacity ({Z}, {R})")
         normals[h0:h0 + h] = z.normals
         offsets[h0:h0 + h] = z.offsets
         facets[f0:f0 + n, :zc, :rc] = np.where(z.facets >= 0, z.facets + h0, pad)
         f0 += n
         h0 += h
-    assert h0 <= pad, "table_rows bound violated"
     return ZoneTable(facets, normals, offsets)
 
 

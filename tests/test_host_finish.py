@@ -217,3 +217,12 @@ def test_table_rows_bound_is_the_zone_row_count(n_fingers, edges):
     for p in prepare_batch(cup, grasps, contact, TWS, None, None):
         H, K = p.zones.normals.shape
         assert int((p.zones.facets >= 0).sum()) == H * K
+
+
+def test_zone_table_rejects_zones_that_do_not_fit(cup):
+    from icr_jax import zones as zmod
+    preps, *_, Z, R = _problems(cup, 2, 4)
+    with pytest.raises(ValueError, match="do not fit"):
+        zmod.zone_table([p.zones for p in preps], 4, Z, R, np.float32)      # 8 problems into 4
+    with pytest.raises(ValueError, match="do not fit"):
+        zmod.zone_table([p.zones for p in preps], 8, Z, R // 2, np.float32)  # rows too few
