@@ -147,8 +147,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
       lp_capacity, lp_iterations: LPs solved at once in stage 4, and the iterations spent.
       valid: optional (L, C) bool; the other candidates (queue padding) get no stage 3 or 4
         work, and their flags are meaningless.
-      AT: optional (L, Z, K, R), A with rows last (growth.py transposes the zones once, not
-        every step).
+      AT: optional (L, Z, K, R), A with rows last (the growth kernel's layout); A may then be None.
     Returns:
       (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
@@ -172,7 +171,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     unstaged test (``decide_lanes_dense``).
     """
     if test == "roa":
-        return decide_lanes_dense(test, A, e, Wc, band)
+        return decide_lanes_dense(test, jnp.swapaxes(AT, 2, 3) if A is None else A, e, Wc, band)
     if test not in TESTS:
         raise ValueError(f"unknown test {test!r}")
     lp = test == "lp"
