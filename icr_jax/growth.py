@@ -82,7 +82,7 @@ def _lane_load(queue, tail, stamp, overflow, f, seed, nbr, S, Q, C):
 
 
 def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capacity, chunk=8,
-              optimistic=True, rows_last=False) -> Growth:
+              optimistic=True) -> Growth:
     """Breadth-first growth of F independent finger problems, on ``lanes`` persistent lanes.
 
     A finger problem is one finger of one grasp: its seed and its zones.  Each lane grows one
@@ -100,9 +100,6 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
       test: "primitive", "lp" or "roa".  lanes: L.  queue_capacity: Q.  chunk: C.
       optimistic: grow through undecided vertices (True) or stop at them (False); traced, so
         both kinds of run share one compiled kernel.
-      rows_last: A is given as (F, Z, K, R), the layout the kernel works in
-        (``SearchZones.gather(rows_last=True)`` fills it directly; otherwise it is transposed
-        here, a copy of every zone per call).
     Returns:
       Growth with member/undecided (F, S) and overflow (F,).
     """
@@ -115,7 +112,7 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
             raise InvalidOptionError("with a ZoneTable, e must be None (the table holds the offsets)")
         AT = ZoneTable(*(jnp.asarray(x) for x in A))
     else:
-        AT = A if rows_last else jnp.swapaxes(A, 2, 3)
+        AT = jnp.swapaxes(A, 2, 3)                     # the kernel works with rows last
     if seeds.shape[0] == 0:
         S = W.shape[0] - 1
         return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))

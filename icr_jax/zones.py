@@ -56,26 +56,15 @@ class SearchZones(NamedTuple):
         ne[:H] = self.offsets
         return nA, ne
 
-    def gather(self, dtype=np.float64, out_A=None, out_e=None, rows_last=False):
+    def gather(self, dtype=np.float64, out_A=None, out_e=None):
         """(A (N, Z, R, K), e (N, Z, R)) in ``dtype``; padded rows have A = 0, e = PAD.
 
         ``out_A``/``out_e``: arrays of those shapes to fill instead of new ones.
-        ``rows_last``: A as (N, Z, K, R), the layout of the growth kernel.
         """
         nA, ne = self._tables(dtype)
-        if rows_last:
-            N, Z, R = self.facets.shape
-            K = nA.shape[1]
-            if out_A is None:
-                out_A = np.empty((N, Z, K, R), dtype)
-            for k in range(K):  # one contiguous gather per coordinate
-                out_A[:, :, k, :] = np.take(np.ascontiguousarray(nA[:, k]), self.facets)
-        elif out_A is None:
-            out_A = nA[self.facets]
-        else:
-            np.take(nA, self.facets, axis=0, out=out_A)
-        if out_e is None:
-            return out_A, ne[self.facets]
+        if out_A is None:
+            return nA[self.facets], ne[self.facets]
+        np.take(nA, self.facets, axis=0, out=out_A)
         np.take(ne, self.facets, out=out_e)
         return out_A, out_e
 

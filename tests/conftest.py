@@ -25,6 +25,12 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="icr-
 import jax
 
 jax.config.update("jax_enable_x64", True)
+# ... but this process itself does not write to it: late in a full run (about 340 tests and
+# several hundred compiled kernels in one process), jaxlib 0.10.2 crashed inside
+# executable.serialize() while writing an entry (SIGSEGV or SIGABRT, three runs in a row at the
+# same test, which passes when run alone or with the cache in a short session).  Kernels
+# compiled here stay in JAX's in-memory cache for the session anyway.
+jax.config.update("jax_enable_compilation_cache", False)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -17,15 +17,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run_main(argv, capsys):
-    """(exit status, stdout, stderr) of cli.main in this process (argparse's SystemExit caught).
-
-    With ``--no-compile-cache``: the CLI would otherwise switch JAX's persistent compilation cache
-    on for the rest of the test session (the subprocess tests below run it with the cache)."""
-    argv = [str(a) for a in argv]
-    if "--help" not in argv and "--version" not in argv:
-        argv = ["--no-compile-cache"] + argv
+    """(exit status, stdout, stderr) of cli.main in this process (argparse's SystemExit caught)."""
     try:
-        rc = cli.main(argv)
+        rc = cli.main([str(a) for a in argv])
     except SystemExit as exc:
         rc = exc.code
     out = capsys.readouterr()
