@@ -25,11 +25,8 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="icr-
 import jax
 
 jax.config.update("jax_enable_x64", True)
-# ... but this process itself does not write to it: late in a full run (about 340 tests and
-# several hundred compiled kernels in one process), jaxlib 0.10.2 crashed inside
-# executable.serialize() while writing an entry (SIGSEGV or SIGABRT, three runs in a row at the
-# same test, which passes when run alone or with the cache in a short session).  Kernels
-# compiled here stay in JAX's in-memory cache for the session anyway.
+# ... but this process itself does not write to it (serialising every kernel costs time, and
+# jaxlib 0.10.2 rejects CPU cache entries on reload anyway, jax-ml/jax#38445).
 jax.config.update("jax_enable_compilation_cache", False)
 
 import numpy as np  # noqa: E402
@@ -180,3 +177,15 @@ def sampled_grasps(model: str, center, contact_desc, n_fingers: int, count: int,
     o = ref_obj(model, center)
     gs = ref.sample_grasps(o, ref_contact(contact_desc), n_fingers, count, seed, min_insphere)
     return tuple(tuple(g) for g in gs)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_kernels():
+    """Drop JAX's compiled kernels after each test module.
+
+    Every compiled kernel holds 500-850 memory mappings in XLA's CPU JIT; Linux allows 65530 per
+    process (vm.max_map_count), so a whole run in one process (several hundred kernel shapes)
+    crashed inside XLA (SIGSEGV/SIGABRT in compile or serialize) once about 90 were alive.
+    """
+    yield
+    jax.clear_caches()
