@@ -21,7 +21,7 @@ from . import growth as _growth
 from .contact import ContactModel
 from .errors import ICRError, InvalidGraspError, InvalidMeshError, InvalidOptionError
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
-                  default_tws, device_tables, finish_on_host, float_dtype, prepare_grasp, raise_for,
+                  default_tws, device_tables, finish_problems, float_dtype, prepare_grasp, raise_for,
                   resolve_on_host)
 from .mesh import GraspObject
 from .result import Status
@@ -421,20 +421,11 @@ class _Runner:
             if self.explore == "connected" and self.strategy == "frontier" and not optimistic:
                 # finish each problem on the host (icr.finish_on_host); only the problems that
                 # would take too many host tests run again on the device
-                for f in np.unique(np.nonzero(und)[0]):
-                    j, n = divmod(int(f), N)
-                    m, decided, k = finish_on_host(self.test, W64, preps[j].zones, n, ok[f], und[f],
-                                                   self.indptr, self.indices)
-                    for s, passes in decided:
-                        overrides[f, s] = _growth.PASS if passes else _growth.FAIL
-                    host[j] += len(decided)
-                    lp[j] += k
-                    if m is None:
-                        changed[f] = True
-                    else:
-                        ok[f] = m
+                run, h, k = finish_problems(self.test, W64, lambda f: (preps[f // N].zones, f % N), ok, und,
+                                            overrides, self.indptr, self.indices)
+                host += h[:b * N].reshape(b, N).sum(axis=1)
+                lp += k[:b * N].reshape(b, N).sum(axis=1)
                 self.t_host += time.perf_counter() - t0
-                run = changed
                 if not run.any():
                     break
                 continue

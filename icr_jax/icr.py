@@ -254,6 +254,31 @@ def finish_on_host(test: str, W64: np.ndarray, zones: SearchZones, n: int, membe
     return m, decisions, solves
 
 
+def finish_problems(test: str, W64: np.ndarray, zones_of, ok: np.ndarray, und: np.ndarray,
+                    overrides: np.ndarray, indptr: np.ndarray, indices: np.ndarray):
+    """``finish_on_host`` for every problem (row of ``ok``/``und``) with undecided vertices.
+
+    ``zones_of(f)`` gives problem f's (SearchZones, finger).  ``ok`` (F, S) gets the finished
+    regions and ``overrides`` (F, S+1) every host decision, in place.  Returns (handed back
+    (F,) bool: the problems that must run again on the device, host decisions (F,), LP solves (F,)).
+    """
+    F = ok.shape[0]
+    again = np.zeros(F, bool)
+    host = np.zeros(F, np.int64)
+    lp = np.zeros(F, np.int64)
+    for f in np.unique(np.nonzero(und)[0]):
+        zones, n = zones_of(int(f))
+        m, decided, k = finish_on_host(test, W64, zones, n, ok[f], und[f], indptr, indices)
+        for s, passes in decided:
+            overrides[f, s] = _growth.PASS if passes else _growth.FAIL
+        host[f], lp[f] = len(decided), k
+        if m is None:
+            again[f] = True
+        else:
+            ok[f] = m
+    return again, host, lp
+
+
 def _grow(test, explore, strategy, Wd, nbd, seeds, A, e, overrides, band, S, queue_capacity, chunk,
           optimistic=True):
     """One device pass.  Returns (member (N,S) np bool, undecided (N,S) np bool)."""
@@ -314,20 +339,13 @@ def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dty
         if explore == "connected" and strategy == "frontier" and not optimistic:
             # finish each problem on the host; only those that would take too many host tests
             # run again on the device
-            again = False
             ok = np.array(ok)
-            for n in np.unique(np.nonzero(und)[0]):
-                m, decided, k = finish_on_host(test, W64, zones, int(n), ok[n], und[n], obj.indptr, obj.indices)
-                for s, passes in decided:
-                    overrides[n, s] = _growth.PASS if passes else _growth.FAIL
-                n_host += len(decided)
-                n_lp += k
-                if m is None:
-                    again = True
-                else:
-                    ok[n] = m
+            again, host, lp = finish_problems(test, W64, lambda f: (zones, f), ok, und, overrides,
+                                              obj.indptr, obj.indices)
+            n_host += int(host.sum())
+            n_lp += int(lp.sum())
             t_host += time.perf_counter() - t0
-            if not again:
+            if not again.any():
                 break
             continue
         pairs = np.argwhere(und)
