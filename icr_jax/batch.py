@@ -325,6 +325,7 @@ class _Runner:
 
     def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, devices, graph):
         self.test, self.explore, self.strategy = test, explore, strategy
+        self.frontier = explore == "connected" and strategy == "frontier"   # else decide_all
         self.indptr, self.indices = graph                 # the mesh's CSR neighbour lists
         self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
         self.lanes, self.chunk, self.devices = lanes, chunk, devices
@@ -336,7 +337,7 @@ class _Runner:
         shape = A.facets.shape if isinstance(A, ZoneTable) else A.shape
         key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk)
         t0 = time.perf_counter()
-        if self.explore == "connected" and self.strategy == "frontier":
+        if self.frontier:
             while True:
                 g = self._grow(seeds, A, overrides, band, optimistic)
                 if not bool(np.any(g.overflow)):
@@ -388,7 +389,7 @@ class _Runner:
         for j, p in enumerate(preps):
             seeds[j * N:(j + 1) * N] = p.grasp
             band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
-        if self.explore == "connected" and self.strategy == "frontier":
+        if self.frontier:
             # the growth kernel gathers a lane's zones from facet ids when the lane takes a
             # problem: a third of the data of the padded zones to send
             A, e = zone_table([p.zones for p in preps], F, Z, R, self.dtype), None
@@ -418,7 +419,7 @@ class _Runner:
             t0 = time.perf_counter()
             optimistic = attempt >= PESSIMISTIC_RUNS
             changed = np.zeros(F, bool)
-            if self.explore == "connected" and self.strategy == "frontier" and not optimistic:
+            if self.frontier and not optimistic:
                 # finish each problem on the host (icr.finish_on_host); only the problems that
                 # would take too many host tests run again on the device
                 run, h, k = finish_problems(self.test, W64, lambda f: (preps[f // N].zones, f % N), ok, und,

@@ -175,20 +175,16 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     if test not in TESTS:
         raise ValueError(f"unknown test {test!r}")
     lp = test == "lp"
-    if AT is None:
-        L, Z, R, K = A.shape
-    else:
-        L, Z, K, R = AT.shape
+    # rows last: the products below are written as sums over k of broadcast products, which
+    # XLA fuses with the reductions over rows (an einsum would materialise every value first)
+    AT = jnp.swapaxes(A, 2, 3) if AT is None else AT             # (L, Z, K, R); A unused then
+    L, Z, K, R = AT.shape
     C, M = Wc.shape[1], Wc.shape[2]
     R0 = min(int(key_rows), R)
     thr = LP_THRESHOLD if lp else 0.0
     tp = thr - band                                              # (L,) pass below
     tf = thr + band                                              # (L,) fail above
     b4 = tf[:, None, None, None]
-
-    # rows last: the products below are written as sums over k of broadcast products, which
-    # XLA fuses with the reductions over rows (an einsum would materialise every value first)
-    AT = jnp.swapaxes(A, 2, 3) if AT is None else AT             # (L, Z, K, R); A unused then
 
     # stage 1: key rows, every column
     GA = e[:, None, :, None, :R0]
