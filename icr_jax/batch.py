@@ -536,7 +536,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
             pos = 0
             while pos < idx.size and len(out) < count:
                 rate = (kept + 1) / (hulled + 1)          # running acceptance of Qhull'd candidates
-                k = int(min(idx.size - pos, max(4 * threads, np.ceil(1.2 * (count - len(out)) / rate))))
+                k = int(min(idx.size - pos, max(4 * threads, np.ceil((count - len(out)) / rate))))
                 chunk = idx[pos:pos + k]
                 pos += k
                 for j, h in zip(chunk, pool.map(hull, cands[chunk], chunksize=max(1, k // (4 * threads)))):

@@ -102,15 +102,24 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
     raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))
 
 
-def separated_from_origin(points: np.ndarray, iterations: int = 300, rounds: int = 25) -> np.ndarray:
+def separated_from_origin(points: np.ndarray, iterations: int = 100, rounds: int = 25,
+                          exact: bool = True) -> np.ndarray:
     """Cheap proof that grasps are not force closure, for many grasps at once (host, numpy).
 
     A grasp is force closure iff the origin is inside the hull of its wrenches; a direction
     x with x . w > 0 for every wrench w proves that it is not (every facet then has b <= 0).
-    Gilbert's minimum-norm-point iteration (Frank-Wolfe on |x|^2 over the hull) finds such
-    an x quickly when the origin is clearly outside; grasps it cannot separate (force
-    closure, or close to its boundary) are left to Qhull.  About 0.3 ms per 1000 grasps and
-    iteration round; on the cup it proves 85-95% of the non-force-closure random grasps.
+    Two ways of finding such an x, each checked by that same test, so neither can reject a
+    force-closure grasp:
+
+    * Gilbert's minimum-norm-point iteration (Frank-Wolfe on |x|^2 over the hull), all grasps
+      at once: finds x quickly when the origin is clearly outside (most random grasps).
+    * ``exact``: for the grasps it leaves, the minimum-norm point itself, from one small
+      non-negative least-squares problem per grasp (scipy's NNLS, ~70 us).  Frank-Wolfe
+      converges slowly near the hull, and those grasps were the ones Qhull took longest on
+      (most fail Qhull's unmerged first attempt): on the cup at mu 0.2 it proves 80% of the
+      non-force-closure grasps Gilbert's iteration left, about half of Qhull's time there.
+
+    What neither proves (force closure, or the origin on the hull's boundary) is left to Qhull.
 
     Args:
       points: (G, V, K) the wrenches of G grasps.
@@ -122,6 +131,49 @@ def separated_from_origin(points: np.ndarray, iterations: int = 300, rounds: int
     out = np.zeros(G, bool)
     if G == 0 or P.shape[1] == 0:
         return out
+    live = np.arange(G)
+    x = P.mean(axis=1)
+    # margin: the dot products are sums of K products of magnitude |x| max|w|
+    scale = np.abs(P).max(axis=(1, 2))
+    tol = 1e-9 * scale
+    done_iters = 0
+    while done_iters < iterations and live.size:
+        Pl, xl, tl = P[live], x[live], tol[live]
+        rows = np.arange(live.size)
+        found = np.zeros(live.size, bool)
+        for _ in range(rounds):
+            dots = np.einsum("gvk,gk->gv", Pl, xl)
+            i = dots.argmin(axis=1)
+            found |= dots[rows, i] > tl * np.linalg.norm(xl, axis=1)
+            d = Pl[rows, i] - xl
+            dd = np.einsum("gk,gk->g", d, d)
+            t = np.clip(-np.einsum("gk,gk->g", xl, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            xl = xl + t[:, None] * d
+        done_iters += rounds
+        out[live[found]] = True
+        x[live] = xl
+        live = live[~found]
+    if exact and live.size:
+        from scipy.optimize import nnls
+        V, K = P.shape[1], P.shape[2]
+        # min |sum_i lam_i w_i|^2 over lam >= 0 with sum lam = 1, the constraint as a heavily
+        # weighted extra row (the exact weight does not matter: the result is only a candidate x)
+        rhs = np.zeros(K + 1)
+        rhs[K] = 10.0
+        A = np.empty((K + 1, V))
+        A[K] = 10.0
+        for g in live:
+            Pg = P[g]
+            if not scale[g] > 0:
+                continue
+            A[:K] = Pg.T / scale[g]
+            try:
+                lam = nnls(A, rhs)[0]
+            except (RuntimeError, ValueError):   # no convergence: leave it to Qhull
+                continue
+            xg = Pg.T @ lam
+            out[g] = (Pg @ xg).min() > tol[g] * np.linalg.norm(xg)
+    return out
     live = np.arange(G)
     x = P.mean(axis=1)
     # margin: the dot products are sums of K products of magnitude |x| max|w|

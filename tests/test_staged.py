@@ -270,6 +270,9 @@ def test_separation_never_claims_force_closure(mu):
     assert np.all(radius[sep & np.isfinite(radius)] < 0)
     # not vacuous: both kinds occur and most non-closure grasps are proved
     assert fc.sum() >= 5 and sep.sum() >= 0.5 * (~fc).sum()
+    # the exact (NNLS) stage only adds proofs to Gilbert's iteration, and does add some
+    gilbert = separated_from_origin(W[cands].reshape(len(cands), -1, K), exact=False)
+    assert np.all(sep[gilbert]) and sep.sum() > gilbert.sum()
 
 
 def test_separation_simple_sets():
