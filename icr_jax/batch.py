@@ -198,9 +198,11 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         ``icr.grasp_wrench_space``): one GraspWrenchSpace or None per grasp; Qhull then runs only
         for the None entries, so several tests on the same grasps pay for the hulls once.  Each
         is checked against the grasp's wrenches.
-      min_zone_rows: pad every grasp's zones to at least this many facets (rounded up to a
-        capacity bucket), so that calls with different hulls share one compiled kernel (a new
-        kernel shape compiles in 2-3 s); grasps that need more rows still get them.
+      min_zone_rows: run every grasp whose zones fit in this many facets (rounded up to a
+        multiple of 32) at exactly that capacity, so that calls with different hulls share one
+        compiled kernel (a new kernel shape compiles in 2-4 s); grasps that need more rows get
+        their own capacity bucket.  Kernel time grows about linearly with the capacity, so
+        the largest need of the grasps to come (``zones.rows_needed``) is the value to pass.
     Returns:
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
@@ -213,7 +215,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
                     ("min_zone_rows", 1 if min_zone_rows is None else min_zone_rows)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
-    r_min = bucket(min_zone_rows) if min_zone_rows is not None else 0
+    # not bucketed: the capacity is the caller's choice (kernel time is about linear in it)
+    r_min = -(-int(min_zone_rows) // 32) * 32 if min_zone_rows is not None else 0
     if strategy == "auto":
         strategy = "frontier" if explore == "connected" else "dense"
     dtype = float_dtype(dtype)
@@ -238,7 +241,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     for i, p in enumerate(preps):
         if p.status == Status.OK:
             Z, R = p.zones.capacity
-            groups.setdefault((Z, max(R, r_min)), []).append(i)
+            groups.setdefault((Z, r_min if r_min and p.zones.rows <= r_min else R), []).append(i)
     if devices is None:
         devices = jax.local_device_count()
     if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
@@ -382,7 +385,9 @@ class _Runner:
         F = -(-batch_size * N // self.devices) * self.devices
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
         Z = preps[0].zones.capacity[0]
-        R = max([R or 0] + [p.zones.capacity[1] for p in preps])   # buckets may be merged (plan_capacities)
+        # buckets may be merged (plan_capacities); min_zone_rows may be below a grasp's bucket
+        R = max([R or 0] + [p.zones.rows for p in preps])
+        preps = [p._replace(zones=p.zones.trimmed(R)) for p in preps]
         K = preps[0].zones.normals.shape[-1]
         seeds = np.full(F, S, np.int32)
         band = np.zeros(F)

@@ -47,6 +47,20 @@ class SearchZones(NamedTuple):
         """(Z, R): zone and facets-per-zone capacity."""
         return self.facets.shape[1], self.facets.shape[2]
 
+    @property
+    def rows(self) -> int:
+        """Facet slots actually used by the largest zone (<= R; the rest is padding)."""
+        used = np.flatnonzero((self.facets >= 0).any(axis=(0, 1)))
+        return int(used[-1]) + 1 if used.size else 0
+
+    def trimmed(self, R: int) -> "SearchZones":
+        """The same zones with capacity R rows; R must hold every real row (``rows``)."""
+        if R < self.rows:
+            raise ValueError(f"zones need {self.rows} rows, cannot trim to {R}")
+        if R >= self.facets.shape[2]:
+            return self
+        return self._replace(facets=self.facets[:, :, :R])
+
     def _tables(self, dtype):
         """Normals and offsets with one padding row appended (A = 0, e = PAD): facet id -1 picks it."""
         H, K = self.normals.shape

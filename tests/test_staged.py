@@ -538,7 +538,18 @@ def test_min_zone_rows_same_regions_one_shape():
                                    min_zone_rows=need + 200)
     np.testing.assert_array_equal(plain.masks, padded.masks)
     new = set(bmod._seen_shapes) - before
-    assert {k[5] for k in new} <= {zmod.bucket(need + 200)}
+    assert {k[5] for k in new} <= {-(-(need + 200) // 32) * 32}
+    # below the grasps' own buckets: each grasp that fits runs at exactly that capacity (its
+    # zones trimmed), the others at their own bucket; the regions do not change
+    sizes = sorted(zmod.rows_needed(x) for x in h)
+    cut = sizes[len(sizes) // 2]
+    r_min = -(-cut // 32) * 32
+    assert r_min < zmod.bucket(cut)   # not vacuous: the grasps at the cut are trimmed
+    before = set(bmod._seen_shapes)
+    tight = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, test="primitive", hulls=h, min_zone_rows=cut)
+    np.testing.assert_array_equal(plain.masks, tight.masks)
+    used = {k[5] for k in set(bmod._seen_shapes) - before}
+    assert used <= {r_min} | {zmod.bucket(n) for n in sizes if n > r_min}
     for bad in (0, -3, 2.5, True):
         with pytest.raises(icr.InvalidOptionError, match="min_zone_rows"):
             icr.compute_icr_batch(obj, g, contact=c, tws=TWS, min_zone_rows=bad)
