@@ -42,6 +42,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, HERE)
 
+from host_devices import split_cpu  # noqa: E402
+
+split_cpu()  # one XLA CPU device per core, before JAX starts (bench/host_devices.py)
+
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
@@ -453,6 +457,9 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--only", default="main,batch,N,L,S", help="sections to run (comma list)")
     ap.add_argument("--skip-huge", action="store_true", help="skip the S >= 500k meshes (cup x4, icosphere(8))")
+    ap.add_argument("--host-devices", type=int, default=None,
+                    help="XLA CPU devices to split the CPU into (default: one per CPU; read before JAX starts, "
+                         "see bench/host_devices.py)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:

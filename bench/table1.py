@@ -35,13 +35,16 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
+sys.path.insert(0, HERE)
+from host_devices import split_cpu  # noqa: E402
+
+split_cpu()  # one XLA CPU device per core, before JAX starts (bench/host_devices.py)
 
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
 from icr_jax.zones import rows_needed  # noqa: E402
 
-sys.path.insert(0, HERE)
 from provenance import library_state, machine_info  # noqa: E402
 
 MUS = (0.2, 0.5, 0.8)
@@ -224,7 +227,8 @@ def markdown(res):
         "TWS = InsphereTWS(0.75), connected growth (BFS), float32 device decisions re-decided in float64.",
         "",
         f"Machine: {m.get('cpu_model', '')}, {m['cpus_available']} CPUs, {m['platform']}, jax {m['jax']} "
-        f"({m['jax_backend']}); shared with other developers during the run, so times are noisy. "
+        f"({m['jax_backend']}, {len(m.get('jax_devices', []))} JAX device(s): the batches are sharded over "
+        f"them, see bench/host_devices.py); shared with other developers during the run, so times are noisy. "
         "Paper: Matlab, GLPK and Qhull on a Core 2 Duo 2.9 GHz.",
         "",
         "Times per grasp: ours = sum of the sub-batch `compute_icr_batch` totals / grasps, kernel compile "
@@ -293,6 +297,9 @@ def main(argv=None):
                     help="grasps per compute_icr_batch call (default 256: four kernel calls of 64)")
     ap.add_argument("--tests", default="primitive,lp", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--host-devices", type=int, default=None,
+                    help="XLA CPU devices to split the CPU into (default: one per CPU; read before JAX starts, "
+                         "see bench/host_devices.py)")
     ap.add_argument("--no-compile-cache", action="store_true",
                     help="do not use JAX's persistent compilation cache (~/.cache/icr_jax/jax); every kernel "
                          "then compiles in this run")

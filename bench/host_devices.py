@@ -1,0 +1,47 @@
+"""One XLA CPU device per core for the bench scripts (set before JAX starts its backend).
+
+On a CPU, XLA runs one device's growth kernel largely on one thread: the kernel is a loop of
+small steps that its intra-op thread pool does not split.  ``compute_icr_batch`` spreads the
+finger problems over all local devices (``devices=None``), so with the CPU split into one
+device per core (``XLA_FLAGS=--xla_force_host_platform_device_count=N``) both cores of the
+2-core machine run kernels (measured on 512 cup grasps, mu 0.5, L 8 + centre, hulls given:
+LP 5.6 -> 3.7 ms per grasp, primitive 1.8 -> 1.65 ms).  Regions do not depend on it (the
+sharded path is tested against the single-device one).
+
+Users get the same by exporting that flag before starting Python; the scripts do it for
+themselves unless ``--host-devices 1`` is given or XLA_FLAGS already names a device count.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+FLAG = "--xla_force_host_platform_device_count"
+
+
+def requested(argv) -> int:
+    """The ``--host-devices N`` value in ``argv`` (default: the CPUs this process may use)."""
+    n = len(os.sched_getaffinity(0))
+    for i, a in enumerate(argv):
+        if a == "--host-devices" and i + 1 < len(argv):
+            n = int(argv[i + 1])
+        elif a.startswith("--host-devices="):
+            n = int(a.split("=", 1)[1])
+    if n < 1:
+        raise SystemExit(f"--host-devices must be >= 1, got {n}")
+    return n
+
+
+def split_cpu(argv=None) -> str:
+    """Add the device-count flag to XLA_FLAGS unless it is there already; return XLA_FLAGS.
+
+    Must run before JAX creates its CPU backend (the first array or device query); the scripts
+    record ``jax.devices()`` in their output, so a run can be checked afterwards.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if FLAG not in flags:
+        n = requested(sys.argv[1:] if argv is None else argv)
+        if n > 1:
+            flags = f"{flags} {FLAG}={n}".strip()
+            os.environ["XLA_FLAGS"] = flags
+    return flags
