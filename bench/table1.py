@@ -15,8 +15,8 @@ computed (``return_hulls=True``), so Qhull runs once per grasp for both tests an
 is in the grasp generation.  Mean time per grasp = sum of the sub-batch totals /
 grasps (reported with and without the kernel compile time of first-seen shapes).  Max time per
 grasp = the max over sub-batches (that compiled nothing) of the sub-batch total / its size: a
-per-sub-batch average, not a single grasp's time.  A warm-up (the first grasps of every cell,
-both tests) runs before the cells of each variant; its time is reported apart and included
+per-sub-batch average, not a single grasp's time.  A warm-up (16 grasps of the first mu of each L,
+both tests: the kernels depend on L, not on mu) runs before the cells of each variant; its time is reported apart and included
 in the variant's wall time, as are grasp generation and everything else.
 
 Run:  python bench/table1.py            (1000 grasps per cell, both variants)
@@ -165,11 +165,12 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
     # runs on one compiled kernel per test instead of one per capacity bucket
     rows = {L: max(rows_needed(h) for mu in MUS for h in hulls[(L, mu)]) for L in LS}
     log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
-    # warm-up: compile the kernels of the common shapes (reported apart, counted in the wall time)
+    # warm-up: compile the kernels of the common shapes (reported apart, counted in the wall time);
+    # the kernels depend on L (columns, zone capacity), not on mu, so the first mu of each L does it
     t0 = time.perf_counter()
     warm_compile = 0.0
     for L in LS:
-        for mu in MUS:
+        for mu in MUS[:1]:
             c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
             for test in tests:
                 k = min(16, count)

@@ -102,7 +102,7 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
     raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))
 
 
-def separated_from_origin(points: np.ndarray, iterations: int = 100, rounds: int = 25,
+def separated_from_origin(points: np.ndarray, iterations: int = 20, rounds: int = 10,
                           exact: bool = True) -> np.ndarray:
     """Cheap proof that grasps are not force closure, for many grasps at once (host, numpy).
 
@@ -112,7 +112,9 @@ def separated_from_origin(points: np.ndarray, iterations: int = 100, rounds: int
     force-closure grasp:
 
     * Gilbert's minimum-norm-point iteration (Frank-Wolfe on |x|^2 over the hull), all grasps
-      at once: finds x quickly when the origin is clearly outside (most random grasps).
+      at once: finds x quickly when the origin is clearly outside (most random grasps).  Its
+      later iterations prove few more than NNLS would anyway: 20 iterations (checked every 10)
+      take half the time of 100 and leave the final verdicts the same on the cup.
     * ``exact``: for the grasps it leaves, the minimum-norm point itself, from one small
       non-negative least-squares problem per grasp (scipy's NNLS, ~70 us).  Frank-Wolfe
       converges slowly near the hull, and those grasps were the ones Qhull took longest on
