@@ -10,10 +10,13 @@ primitive test (PW, Alg. 3) and LP test (LP, Alg. 2).  Run without and with the 
 (``--centre both|on|off``); the paper does not say whether its cones had it.
 
 Times: each cell's grasps go through ``compute_icr_batch`` in consecutive sub-batches of
-``--sub`` grasps (default 256; batch_size 64 inside), with the hulls ``random_grasps``
-computed (``return_hulls=True``), so Qhull runs once per grasp for both tests and its time
-is in the grasp generation.  Mean time per grasp = sum of the sub-batch totals /
-grasps (reported with and without the kernel compile time of first-seen shapes).  Max time per
+``--sub`` grasps (default 256; batch_size 64 inside), prepared once for both tests
+(``prepare_batch`` on the hulls ``random_grasps`` computed with ``return_hulls=True``, passed as
+``prepared=``), so Qhull runs once per grasp for both tests (its time is in the grasp
+generation) and the zones are built once per cell (their time is counted in full in each
+test's time, as each test alone would need them).  Mean time per grasp = (zones + sum of the
+sub-batch totals) / grasps (reported with and without the kernel compile time of first-seen
+shapes).  Max time per
 grasp = the max over sub-batches (that compiled nothing) of the sub-batch total / its size: a
 per-sub-batch average, not a single grasp's time.  A warm-up (16 grasps of the first mu of each L,
 both tests: the kernels depend on L, not on mu) runs before the cells of each variant; its time is reported apart and included
@@ -43,6 +46,7 @@ split_cpu()  # one XLA CPU device per core, before JAX starts (bench/host_device
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
+from icr_jax.batch import prepare_batch  # noqa: E402
 from icr_jax.zones import rows_needed  # noqa: E402
 
 from provenance import library_state, machine_info  # noqa: E402
@@ -117,28 +121,31 @@ def icrcpp_check(obj, log):
     return out
 
 
-def run_cell(obj, grasps, hulls, contact, tws, test, sub, rows):
-    """Sub-batched compute_icr_batch over a cell's grasps, with the hulls random_grasps computed.
+def run_cell(obj, grasps, preps, prep_s, contact, tws, test, sub, rows):
+    """Sub-batched compute_icr_batch over a cell's grasps, with their zones prepared once for both
+    tests (``preps``, from the hulls random_grasps computed; ``prep_s`` seconds, counted in full
+    in each test's time, as each test alone would need it).
 
     Returns a dict of figures."""
-    tot = comp = 0.0
+    n = len(grasps)
+    tot = prep_s
+    comp = 0.0
     per_sub, points, status, lp_solves, host = [], [], [], 0, 0
-    for s0 in range(0, len(grasps), sub):
+    for s0 in range(0, n, sub):
         g = grasps[s0:s0 + sub]
         r = icr.compute_icr_batch(obj, g, contact=contact, tws=tws, test=test, explore="connected",
-                                  hulls=hulls[s0:s0 + sub], min_zone_rows=rows)
+                                  prepared=preps[s0:s0 + sub], min_zone_rows=rows)
         t = r.timing_s
         tot += t["total"]
         comp += t["compile"]
         if t["compile"] == 0.0:
-            per_sub.append(t["total"] / len(g))
+            per_sub.append((t["total"] + prep_s * len(g) / n) / len(g))
         points.append(r.sizes.sum(axis=1)[r.status == 0])
         status.append(r.status)
         lp_solves += int(r.lp_solves.sum())
         host += int(r.host_decisions.sum())
     pts = np.concatenate(points)
     st = np.concatenate(status)
-    n = len(grasps)
     return {"mean_icr_points": float(pts.mean()) if pts.size else math.nan,
             "std_icr_points": float(pts.std()) if pts.size else math.nan,
             "ok": int((st == 0).sum()), "not_ok": int((st != 0).sum()),
@@ -188,8 +195,12 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
         for mu in MUS:
             c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
             cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist()}
+            # eps and search zones once for both tests (compute_icr_batch(prepared=...))
+            t0 = time.perf_counter()
+            preps = prepare_batch(obj, grasps[(L, mu)], c, tws, hulls=hulls[(L, mu)])
+            cell["zones_s"] = prep_s = time.perf_counter() - t0
             for test in tests:
-                cell[test] = run_cell(obj, grasps[(L, mu)], hulls[(L, mu)], c, tws, test, sub, rows[L])
+                cell[test] = run_cell(obj, grasps[(L, mu)], preps, prep_s, c, tws, test, sub, rows[L])
             cells[f"L{L}_mu{mu}"] = cell
             msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
                              f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
@@ -232,7 +243,8 @@ def markdown(res):
         f"them, see bench/host_devices.py); shared with other developers during the run, so times are noisy. "
         "Paper: Matlab, GLPK and Qhull on a Core 2 Duo 2.9 GHz.",
         "",
-        "Times per grasp: ours = sum of the sub-batch `compute_icr_batch` totals / grasps, kernel compile "
+        "Times per grasp: ours = (the cell's zone building, done once for both tests and counted in each) + "
+        "sum of the sub-batch `compute_icr_batch` totals, / grasps, kernel compile "
         "excluded (the warm-up and compile are in the variant's wall time); max = the largest sub-batch "
         f"average over sub-batches of {res['sub']} grasps that compiled nothing (not a single grasp's time).",
         "",
@@ -328,8 +340,9 @@ def main(argv=None):
            "tws": icr.InsphereTWS(0.75).describe(), "explore": "connected", "machine": machine_info(), "library": library_state(),
            "compile_cache": str(cache) if cache else None,
            "loadavg_start": list(os.getloadavg()), "paper": {f"L{L}_mu{mu}": v for (L, mu), v in PAPER.items()},
-           "timing_note": "mean = sum of sub-batch totals / grasps (also without compile); max = max over "
-                          "compile-free sub-batches of total / size", "variants": {}}
+           "timing_note": "mean = (cell zones_s, counted in each test) + sum of sub-batch totals) / grasps "
+                          "(also without compile); max = max over compile-free sub-batches of (total + their "
+                          "share of zones_s) / size", "variants": {}}
     os.makedirs(a.out, exist_ok=True)
 
     def save():

@@ -127,6 +127,40 @@ def _check_hulls(obj, hulls, W64, g):
     return hulls
 
 
+def _check_prepared(obj: GraspObject, prepared, W64: np.ndarray, g: np.ndarray, tws: TaskWrenchSpace) -> list:
+    """The prepared grasps given to compute_icr_batch, checked against these grasps, this
+    contact model (the hulls' wrenches) and this TWS (the zones' eps)."""
+    from .tws import epsilon
+
+    try:
+        prepared = list(prepared)
+    except TypeError:
+        raise InvalidOptionError(f"prepared must be a list of PreparedGrasp (prepare_batch), got {prepared!r:.100}") from None
+    if len(prepared) != len(g):
+        raise InvalidOptionError(f"prepared has {len(prepared)} entries for {len(g)} grasps")
+    S, M, K = W64.shape
+    for i, (p, row) in enumerate(zip(prepared, g)):
+        if not isinstance(p, PreparedGrasp):
+            raise InvalidOptionError(f"prepared[{i}] must be a PreparedGrasp, got {type(p).__name__}")
+        try:
+            r = check_grasp(obj, row)
+        except InvalidGraspError:
+            if p.status != Status.INVALID_GRASP:
+                raise InvalidOptionError(f"prepared[{i}] is not the preparation of grasp row {i}") from None
+            continue
+        if not np.array_equal(p.grasp, r):
+            raise InvalidOptionError(f"prepared[{i}] was prepared for grasp {np.asarray(p.grasp).tolist()}, "
+                                     f"not {r.tolist()}")
+        h = p.gws
+        if h is not None and not (h.wrenches.shape == (len(r) * M, K)
+                                  and np.array_equal(h.wrenches, W64[r].reshape(-1, K))):
+            raise InvalidOptionError(f"prepared[{i}] was not computed under this contact model and origin "
+                                     f"(its wrenches differ)")
+        if p.eps is not None and not np.array_equal(p.eps, epsilon(tws, h.A, h.b)):
+            raise InvalidOptionError(f"prepared[{i}] was prepared for another task wrench space (its eps differ)")
+    return prepared
+
+
 def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWrenchSpace,
                   threads: Optional[int] = None, hulls=None) -> list:
     """PreparedGrasp of every row of ``grasps`` (B, N), computed in a thread pool.
@@ -178,7 +212,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
                       threads: Optional[int] = None, chunk: int = 8, lanes: int = 16, throw: bool = False,
                       dtype=None, devices: Optional[int] = None, hulls=None,
-                      min_zone_rows: Optional[int] = None) -> BatchResult:
+                      min_zone_rows: Optional[int] = None, prepared=None) -> BatchResult:
     """Independent contact regions of many grasps at once.
 
     Args:
@@ -203,6 +237,11 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         compiled kernel (a new kernel shape compiles in 2-4 s); grasps that need more rows get
         their own capacity bucket.  Kernel time grows about linearly with the capacity, so
         the largest need of the grasps to come (``zones.rows_needed``) is the value to pass.
+      prepared: instead of ``hulls``, the grasps' host preparation (hulls, eps and search zones:
+        ``prepare_batch(obj, grasps, contact, tws)``, one PreparedGrasp per grasp), e.g. to run
+        both tests on the same grasps while building their zones once; checked against the
+        grasps, the contact model's wrenches and the TWS's eps.  Its time is then not in
+        ``timing_s["hull"]``.
     Returns:
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
@@ -221,7 +260,13 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         strategy = "frontier" if explore == "connected" else "dense"
     dtype = float_dtype(dtype)
     t0 = time.perf_counter()
-    preps = prepare_batch(obj, grasps, contact, tws, threads, hulls)
+    if prepared is not None:
+        if hulls is not None:
+            raise InvalidOptionError("give hulls or prepared, not both")
+        _check_object(obj)
+        preps = _check_prepared(obj, prepared, wrench_table(obj, contact), _check_grasps(obj, grasps), tws)
+    else:
+        preps = prepare_batch(obj, grasps, contact, tws, threads, hulls)
     t_hull = time.perf_counter() - t0
     if throw:
         for p in preps:

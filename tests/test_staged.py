@@ -553,3 +553,33 @@ def test_min_zone_rows_same_regions_one_shape():
     for bad in (0, -3, 2.5, True):
         with pytest.raises(icr.InvalidOptionError, match="min_zone_rows"):
             icr.compute_icr_batch(obj, g, contact=c, tws=TWS, min_zone_rows=bad)
+
+
+def test_prepared_reused_across_tests():
+    """prepared= (prepare_batch once) gives the regions of the plain calls for both tests, and
+    is refused for other grasps, another contact model or another TWS."""
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g, h = icr.random_grasps(obj, c, 4, 5, seed=8, return_hulls=True)
+    bad_row = np.array([[0, 0, 1, 2]])                          # repeated vertex: INVALID_GRASP
+    grasps = np.concatenate([g, bad_row])
+    preps = prepare_batch(obj, grasps, c, TWS)
+    for test in ("primitive", "lp"):
+        plain = icr.compute_icr_batch(obj, grasps, contact=c, tws=TWS, test=test)
+        reused = icr.compute_icr_batch(obj, grasps, contact=c, tws=TWS, test=test, prepared=preps)
+        np.testing.assert_array_equal(plain.masks, reused.masks)
+        np.testing.assert_array_equal(plain.status, reused.status)
+        assert reused.status[-1] == int(icr.Status.INVALID_GRASP)
+    bad = {
+        "other grasps": dict(grasps=grasps[::-1]),
+        "other contact": dict(contact=icr.Frictional(mu=0.6, edges=6)),
+        "other TWS": dict(tws=icr.InsphereTWS(0.5)),
+        "both": dict(hulls=list(h) + [None]),
+        "length": dict(prepared=preps[:-1]),
+        "type": dict(prepared=[None] * len(preps)),
+    }
+    for name, kw in bad.items():
+        args = dict(grasps=grasps, contact=c, tws=TWS, prepared=preps)
+        args.update(kw)
+        with pytest.raises(icr.InvalidOptionError, match="prepared|hulls"):
+            icr.compute_icr_batch(obj, args.pop("grasps"), **args)
