@@ -27,7 +27,7 @@ from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
-from .zones import PAD, ZoneTable, bucket, zone_table
+from .zones import PAD, ZoneTable, zone_table
 
 __all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
 
@@ -430,8 +430,9 @@ class _Runner:
         F = -(-batch_size * N // self.devices) * self.devices
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
         Z = preps[0].zones.capacity[0]
-        # buckets may be merged (plan_capacities); min_zone_rows may be below a grasp's bucket
-        R = max([R or 0] + [p.zones.rows for p in preps])
+        # the planned capacity: buckets may be merged (plan_capacities) and min_zone_rows may be
+        # below a grasp's own bucket; every grasp's real rows fit (trimmed() checks)
+        R = R or max(p.zones.capacity[1] for p in preps)
         preps = [p._replace(zones=p.zones.trimmed(R)) for p in preps]
         K = preps[0].zones.normals.shape[-1]
         seeds = np.full(F, S, np.int32)
