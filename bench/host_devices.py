@@ -21,15 +21,15 @@ FLAG = "--xla_force_host_platform_device_count"
 
 def requested(argv) -> int:
     """The ``--host-devices N`` value in ``argv`` (default: the CPUs this process may use)."""
-    n = len(os.sched_getaffinity(0))
+    n = str(len(os.sched_getaffinity(0)))
     for i, a in enumerate(argv):
         if a == "--host-devices" and i + 1 < len(argv):
-            n = int(argv[i + 1])
+            n = argv[i + 1]
         elif a.startswith("--host-devices="):
-            n = int(a.split("=", 1)[1])
-    if n < 1:
-        raise SystemExit(f"--host-devices must be >= 1, got {n}")
-    return n
+            n = a.split("=", 1)[1]
+    if not n.isdigit() or int(n) < 1:
+        raise SystemExit(f"--host-devices must be an integer >= 1, got {n!r}")
+    return int(n)
 
 
 def split_cpu(argv=None) -> str:
