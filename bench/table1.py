@@ -16,11 +16,11 @@ Times: each cell's grasps go through ``compute_icr_batch`` in consecutive sub-ba
 generation) and the zones are built once per cell (their time is counted in full in each
 test's time, as each test alone would need them).  Mean time per grasp = (zones + sum of the
 sub-batch totals) / grasps (reported with and without the kernel compile time of first-seen
-shapes).  Max time per
-grasp = the max over sub-batches (that compiled nothing) of the sub-batch total / its size: a
-per-sub-batch average, not a single grasp's time.  A warm-up (16 grasps of the first mu of each L,
-both tests: the kernels depend on L, not on mu) runs before the cells of each variant; its time is reported apart and included
-in the variant's wall time, as are grasp generation and everything else.
+shapes).  Max time per grasp = the max over sub-batches (that compiled nothing) of (the
+sub-batch total + its share of the zones) / its size: a per-sub-batch average, not a single
+grasp's time.  A warm-up (16 grasps of the first mu of each L, both tests: the kernels depend
+on L, not on mu) runs before the cells of each variant; its time is reported apart and
+included in the variant's wall time, as are grasp generation and everything else.
 
 Run:  python bench/table1.py            (1000 grasps per cell, both variants)
       python bench/table1.py --quick    (50 grasps per cell)
