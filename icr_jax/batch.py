@@ -96,6 +96,12 @@ def _check_grasps(obj, grasps):
     return g
 
 
+def _hull_of(h, ids: np.ndarray, W64: np.ndarray) -> bool:
+    """Whether hull ``h`` was computed from the wrenches of grasp ``ids`` in table W64 (S, M, K)."""
+    K = W64.shape[2]
+    return h.wrenches.shape == (len(ids) * W64.shape[1], K) and np.array_equal(h.wrenches, W64[ids].reshape(-1, K))
+
+
 def _check_hulls(obj, hulls, W64, g):
     """The hulls given to compute_icr_batch, checked against the grasps' own wrenches.
 
@@ -110,7 +116,6 @@ def _check_hulls(obj, hulls, W64, g):
         raise InvalidOptionError(f"hulls must be a list of GraspWrenchSpace (one per grasp), got {hulls!r:.100}") from None
     if len(hulls) != len(g):
         raise InvalidOptionError(f"hulls has {len(hulls)} entries for {len(g)} grasps")
-    S, M, K = W64.shape
     for i, (h, row) in enumerate(zip(hulls, g)):
         if h is None:
             continue
@@ -120,8 +125,7 @@ def _check_hulls(obj, hulls, W64, g):
             r = check_grasp(obj, row)
         except InvalidGraspError:
             continue
-        ok = h.wrenches.shape == (len(r) * M, K) and np.array_equal(h.wrenches, W64[r].reshape(-1, K))
-        if not ok:
+        if not _hull_of(h, r, W64):
             raise InvalidOptionError(f"hulls[{i}] was not computed from grasp {r.tolist()} under this contact "
                                      f"model and origin (its wrenches differ)")
     return hulls
@@ -138,7 +142,6 @@ def _check_prepared(obj: GraspObject, prepared, W64: np.ndarray, g: np.ndarray, 
         raise InvalidOptionError(f"prepared must be a list of PreparedGrasp (prepare_batch), got {prepared!r:.100}") from None
     if len(prepared) != len(g):
         raise InvalidOptionError(f"prepared has {len(prepared)} entries for {len(g)} grasps")
-    S, M, K = W64.shape
     for i, (p, row) in enumerate(zip(prepared, g)):
         if not isinstance(p, PreparedGrasp):
             raise InvalidOptionError(f"prepared[{i}] must be a PreparedGrasp, got {type(p).__name__}")
@@ -152,8 +155,7 @@ def _check_prepared(obj: GraspObject, prepared, W64: np.ndarray, g: np.ndarray, 
             raise InvalidOptionError(f"prepared[{i}] was prepared for grasp {np.asarray(p.grasp).tolist()}, "
                                      f"not {r.tolist()}")
         h = p.gws
-        if h is not None and not (h.wrenches.shape == (len(r) * M, K)
-                                  and np.array_equal(h.wrenches, W64[r].reshape(-1, K))):
+        if h is not None and not _hull_of(h, r, W64):
             raise InvalidOptionError(f"prepared[{i}] was not computed under this contact model and origin "
                                      f"(its wrenches differ)")
         if p.eps is not None and not np.array_equal(p.eps, epsilon(tws, h.A, h.b)):
