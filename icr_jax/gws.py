@@ -176,25 +176,3 @@ def separated_from_origin(points: np.ndarray, iterations: int = 20, rounds: int 
             xg = Pg.T @ lam
             out[g] = (Pg @ xg).min() > tol[g] * np.linalg.norm(xg)
     return out
-    live = np.arange(G)
-    x = P.mean(axis=1)
-    # margin: the dot products are sums of K products of magnitude |x| max|w|
-    tol = 1e-9 * np.abs(P).max(axis=(1, 2))
-    done_iters = 0
-    while done_iters < iterations and live.size:
-        Pl, xl, tl = P[live], x[live], tol[live]
-        rows = np.arange(live.size)
-        found = np.zeros(live.size, bool)
-        for _ in range(rounds):
-            dots = np.einsum("gvk,gk->gv", Pl, xl)
-            i = dots.argmin(axis=1)
-            found |= dots[rows, i] > tl * np.linalg.norm(xl, axis=1)
-            d = Pl[rows, i] - xl
-            dd = np.einsum("gk,gk->g", d, d)
-            t = np.clip(-np.einsum("gk,gk->g", xl, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            xl = xl + t[:, None] * d
-        done_iters += rounds
-        out[live[found]] = True
-        x[live] = xl
-        live = live[~found]
-    return out
