@@ -102,6 +102,17 @@ def _hull_of(h, ids: np.ndarray, W64: np.ndarray) -> bool:
     return h.wrenches.shape == (len(ids) * W64.shape[1], K) and np.array_equal(h.wrenches, W64[ids].reshape(-1, K))
 
 
+def _per_grasp(name: str, value, B: int, what: str) -> list:
+    """``value`` as a list of B entries, one per grasp (an InvalidOptionError naming ``name`` otherwise)."""
+    try:
+        out = list(value)
+    except TypeError:
+        raise InvalidOptionError(f"{name} must be a list of {what}, got {value!r:.100}") from None
+    if len(out) != B:
+        raise InvalidOptionError(f"{name} has {len(out)} entries for {B} grasps")
+    return out
+
+
 def _check_hulls(obj, hulls, W64, g):
     """The hulls given to compute_icr_batch, checked against the grasps' own wrenches.
 
@@ -110,12 +121,7 @@ def _check_hulls(obj, hulls, W64, g):
 
     if hulls is None:
         return [None] * len(g)
-    try:
-        hulls = list(hulls)
-    except TypeError:
-        raise InvalidOptionError(f"hulls must be a list of GraspWrenchSpace (one per grasp), got {hulls!r:.100}") from None
-    if len(hulls) != len(g):
-        raise InvalidOptionError(f"hulls has {len(hulls)} entries for {len(g)} grasps")
+    hulls = _per_grasp("hulls", hulls, len(g), "GraspWrenchSpace (one per grasp)")
     for i, (h, row) in enumerate(zip(hulls, g)):
         if h is None:
             continue
@@ -136,12 +142,7 @@ def _check_prepared(obj: GraspObject, prepared, W64: np.ndarray, g: np.ndarray, 
     contact model (the hulls' wrenches) and this TWS (the zones' eps)."""
     from .tws import epsilon
 
-    try:
-        prepared = list(prepared)
-    except TypeError:
-        raise InvalidOptionError(f"prepared must be a list of PreparedGrasp (prepare_batch), got {prepared!r:.100}") from None
-    if len(prepared) != len(g):
-        raise InvalidOptionError(f"prepared has {len(prepared)} entries for {len(g)} grasps")
+    prepared = _per_grasp("prepared", prepared, len(g), "PreparedGrasp (prepare_batch)")
     for i, (p, row) in enumerate(zip(prepared, g)):
         if not isinstance(p, PreparedGrasp):
             raise InvalidOptionError(f"prepared[{i}] must be a PreparedGrasp, got {type(p).__name__}")
