@@ -55,10 +55,10 @@ class SearchZones(NamedTuple):
 
     def trimmed(self, R: int) -> "SearchZones":
         """The same zones with capacity R rows; R must hold every real row (``rows``)."""
+        if R >= self.facets.shape[2]:      # nothing to trim (rows <= capacity): no scan needed
+            return self
         if R < self.rows:
             raise ValueError(f"zones need {self.rows} rows, cannot trim to {R}")
-        if R >= self.facets.shape[2]:
-            return self
         return self._replace(facets=self.facets[:, :, :R])
 
     def _tables(self, dtype):
