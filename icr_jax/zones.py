@@ -164,10 +164,21 @@ def bucket(n: int, base: int = 32) -> int:
     return q
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=32)
+def _scrambled_pow2(n: int) -> np.ndarray:
+    """The scrambled order of ids 0..n-1 (multiplicative hashing, a bijection on 32 bits)."""
+    return np.argsort((np.arange(n, dtype=np.uint64) * 2654435761) & 0xFFFFFFFF, kind="stable")
+
+
 def _scrambled(H: int) -> np.ndarray:
-    """A fixed scrambled order of H facet ids (multiplicative hashing, a bijection on 32 bits)."""
-    return np.argsort((np.arange(H, dtype=np.uint64) * 2654435761) & 0xFFFFFFFF, kind="stable")
+    """A fixed scrambled order of H facet ids: ids sorted by their 32-bit multiplicative hash.
+
+    Nearly every hull has its own facet count, so the order is cached once per power of two
+    and filtered to the ids below H: filtering keeps the sorted order (no two ids share a
+    hash), so it is the order of H's own sort, at a fraction of its cost.
+    """
+    big = _scrambled_pow2(1 << max(int(H) - 1, 0).bit_length())
+    return big[big < H]
 
 
 def _incidence(gws: GraspWrenchSpace, n_fingers: int):

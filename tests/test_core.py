@@ -189,6 +189,17 @@ def test_zones_contain_their_vertex_and_pad_harmlessly():
         assert ok
 
 
+@pytest.mark.parametrize("H", [0, 1, 2, 3, 7, 8, 9, 255, 256, 257, 1151, 4097])
+def test_scrambled_order_is_the_hash_sort_of_its_own_ids(H):
+    # the cached power-of-two order filtered to ids < H must be exactly the sort of 0..H-1 by
+    # the 32-bit multiplicative hash (the zones' row order, which the kernel's key rows rely on)
+    direct = np.argsort((np.arange(H, dtype=np.uint64) * 2654435761) & 0xFFFFFFFF, kind="stable")
+    got = zmod._scrambled(H)
+    assert got.dtype.kind == "i"
+    np.testing.assert_array_equal(got, direct)
+    np.testing.assert_array_equal(np.sort(got), np.arange(H))
+
+
 def test_degenerate_and_non_closure_grasps():
     obj = icr_obj("cup")
     W = icr.primitive_wrenches(obj, icr.Frictionless())
@@ -320,3 +331,4 @@ def test_random_grasps_deterministic_and_force_closure():
         assert icr.grasp_wrench_space(W[g]).force_closure
     with pytest.raises(icr.ICRError, match="found only"):
         icr.random_grasps(obj, icr.Frictionless(), 2, 3, seed=0, max_tries=50)
+
