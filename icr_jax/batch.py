@@ -514,9 +514,15 @@ class _Runner:
         return ok.reshape(b, N, S), {"host_decisions": host, "lp_solves": lp}
 
 
+def _hull_bytes(h) -> int:
+    """Bytes held by a GraspWrenchSpace's arrays."""
+    return int(sum(x.nbytes for x in (h.wrenches, h.A, h.b, h.simplices, h.vertices)))
+
+
 def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fingers: int = 4,
                   count: int = 1, seed: int = 0, min_radius: float = 1e-10, max_tries: Optional[int] = None,
-                  tws: Optional[TaskWrenchSpace] = None, return_hulls: bool = False, threads: Optional[int] = None):
+                  tws: Optional[TaskWrenchSpace] = None, return_hulls: bool = False, threads: Optional[int] = None,
+                  hull_memory: Optional[int] = None):
     """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
 
     Deterministic for a seed (numpy's PCG64).  A candidate is kept when its GWS insphere
@@ -529,6 +535,9 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
       return_hulls: also return the kept grasps' GraspWrenchSpace list, to pass to
         ``compute_icr_batch(..., hulls=...)`` so the hulls are not computed again.
       threads: host threads for Qhull (default: the CPUs available, at most 8).
+      hull_memory: with ``return_hulls``, keep hulls only while their arrays total at most this
+        many bytes (draw order); the later entries of the list are None (compute_icr_batch then
+        runs Qhull for those).  A cup hull at L = 8 takes about 0.12 MB.  Default: no limit.
     Returns:
       (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:
@@ -550,6 +559,10 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     if not (isinstance(count, (int, np.integer)) and count >= 0):
         raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
     threads = _threads(threads)
+    if hull_memory is not None and (isinstance(hull_memory, bool) or not isinstance(hull_memory, (int, np.integer))
+                                    or hull_memory < 0):
+        raise InvalidOptionError(f"hull_memory must be an integer >= 0 (bytes) or None, got {hull_memory!r}")
+    budget = np.inf if hull_memory is None else int(hull_memory)
     W64 = wrench_table(obj, contact)
     K = W64.shape[2]
     rng = np.random.default_rng(seed)
@@ -599,6 +612,10 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
                         kept += 1
                         if len(out) < count:
                             out.append(cands[j])
-                            hulls.append(h)
+                            size = _hull_bytes(h)
+                            hulls.append(h if size <= budget else None)
+                            # later hulls are dropped too once one did not fit: the kept ones
+                            # stay a prefix of the grasps
+                            budget = budget - size if size <= budget else -1
     grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
     return (grasps, hulls) if return_hulls else grasps

@@ -332,3 +332,25 @@ def test_random_grasps_deterministic_and_force_closure():
     with pytest.raises(icr.ICRError, match="found only"):
         icr.random_grasps(obj, icr.Frictionless(), 2, 3, seed=0, max_tries=50)
 
+
+def test_random_grasps_hull_memory_keeps_a_prefix():
+    from icr_jax.batch import _hull_bytes
+    obj = icr_obj("sphere")
+    c = icr.Frictional(0.5, 6)
+    g, hulls = icr.random_grasps(obj, c, 4, 6, seed=3, return_hulls=True)
+    W = icr.primitive_wrenches(obj, c)
+    for row, h in zip(g, hulls):   # each hull is the grasp's own
+        np.testing.assert_array_equal(h.A, icr.grasp_wrench_space(W[row]).A)
+    size = [_hull_bytes(h) for h in hulls]
+    assert min(size) > 0
+    for budget, kept in ((0, 0), (size[0], 1), (sum(size[:3]) + 1, 3), (sum(size), 6)):
+        g2, h2 = icr.random_grasps(obj, c, 4, 6, seed=3, return_hulls=True, hull_memory=budget)
+        np.testing.assert_array_equal(g2, g)           # the budget never changes the grasps
+        assert [h is not None for h in h2] == [True] * kept + [False] * (6 - kept)
+        assert all(np.array_equal(a.A, b.A) for a, b in zip(h2[:kept], hulls))
+    # a prefix: once one hull does not fit, none after it is kept, even a smaller one
+    g3, h3 = icr.random_grasps(obj, c, 4, 6, seed=3, return_hulls=True, hull_memory=size[0] + size[1] - 1)
+    assert [h is not None for h in h3][1:] == [False] * 5
+    for bad in (-1, 1.5, True, "1"):
+        with pytest.raises(icr.InvalidOptionError, match="hull_memory"):
+            icr.random_grasps(obj, c, 4, 2, seed=3, return_hulls=True, hull_memory=bad)
