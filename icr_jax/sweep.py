@@ -49,6 +49,8 @@ FORMAT = "icr-jax-sweep/1"
 HEADER = "header.json"
 SUMMARY = "summary.json"
 _STATUS_LABELS = {int(s): s.label for s in Status}
+# bytes of drawn hulls a sweep keeps for its chunks (about 2000 cup grasps at L = 8)
+HULL_MEMORY = 256 << 20
 
 
 # ----------------------------------------------------------------------------- files
@@ -250,6 +252,9 @@ def run_sweep(obj: GraspObject, out, count: int, n_fingers: int = 4, seed: int =
     contact = default_contact() if contact is None else contact
     tws = default_tws() if tws is None else tws
     check_options(contact, tws, test, explore, "auto", obj)
+    for k in ("hulls", "prepared"):
+        if k in batch_kwargs:
+            raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
     count = _check_int("count", count, 1)
     n_fingers = _check_int("fingers", n_fingers, 1)
     seed = _check_int("seed", seed, 0)
@@ -278,10 +283,15 @@ def run_sweep(obj: GraspObject, out, count: int, n_fingers: int = 4, seed: int =
             raise SweepError(f"{out} holds a sweep with other arguments; use another --out or the same "
                              f"arguments to resume. Differences: " + "; ".join(diff))
         grasps = np.asarray(header["grasps"], dtype=np.int64).reshape(count, n_fingers)
+        hulls = [None] * count
         say(f"resuming the sweep in {out}")
     else:
         t0 = time.perf_counter()
-        grasps = random_grasps(obj, contact, n_fingers=n_fingers, count=count, seed=seed)
+        # the hulls Qhull made while drawing are handed to the chunks' batches, so each grasp's
+        # hull is computed once (as much time again as all the rest of the batch); kept within
+        # HULL_MEMORY, the remaining chunks (and a resumed sweep) compute theirs again
+        grasps, hulls = random_grasps(obj, contact, n_fingers=n_fingers, count=count, seed=seed,
+                                      return_hulls=True, hull_memory=HULL_MEMORY)
         from .icr import conditions
         header = {"format": FORMAT, "arguments": args,
                   "conditions": conditions(obj, contact, tws, test, explore, dt),
@@ -301,8 +311,9 @@ def run_sweep(obj: GraspObject, out, count: int, n_fingers: int = 4, seed: int =
             continue
         t0 = time.perf_counter()
         batch = compute_icr_batch(obj, rows, contact=contact, tws=tws, test=test, explore=explore,
-                                  dtype=dt, **batch_kwargs)
+                                  dtype=dt, hulls=hulls[start:start + chunk_size], **batch_kwargs)
         atomic_write(path, _dumps(_chunk_payload(k, start, batch)))
+        hulls[start:start + chunk_size] = [None] * len(rows)   # done with them: free the memory
         secs = time.perf_counter() - t0
         _write_timing(out, f"{k:06d}", {"chunk": k, "seconds": secs,
                                          **{k2: float(v) for k2, v in batch.timing_s.items()}})

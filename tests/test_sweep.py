@@ -189,6 +189,34 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
         sweep.run_sweep(cup, tmp_path / "file", count=4)
 
 
+def test_drawn_hulls_are_reused_within_the_memory_budget(tmp_path, monkeypatch):
+    """The sweep hands random_grasps' hulls to its batches up to HULL_MEMORY bytes; with the
+    budget for about one and a half chunks, the first chunk gets hulls, the rest computes its own,
+    and the files are those of a sweep that kept none."""
+    import icr_jax.batch as batch
+    cup = data.cup()
+    seen = []
+    real = batch.compute_icr_batch
+
+    def spy(*a, **k):
+        seen.append([h is not None for h in k["hulls"]])
+        return real(*a, **k)
+
+    monkeypatch.setattr(batch, "compute_icr_batch", spy)
+    g, hulls = icr.random_grasps(cup, count=6, seed=7, return_hulls=True)   # the sweep's grasps
+    size = [batch._hull_bytes(h) for h in hulls]
+    monkeypatch.setattr(sweep, "HULL_MEMORY", size[0] + size[1] + size[2] // 2)
+    sweep.run_sweep(cup, tmp_path / "some", count=6, seed=7, chunk_size=2)
+    assert seen[0] == [True, True] and seen[-1] == [False, False], seen
+    monkeypatch.setattr(sweep, "HULL_MEMORY", 0)
+    seen.clear()
+    sweep.run_sweep(cup, tmp_path / "none", count=6, seed=7, chunk_size=2)
+    assert seen == [[False, False]] * 3
+    assert _result_files(tmp_path / "some") == _result_files(tmp_path / "none")
+    with pytest.raises(SweepError, match="hulls"):
+        sweep.run_sweep(cup, tmp_path / "x", count=2, hulls=hulls[:2])
+
+
 # ----------------------------------------------------------------------------- determinism
 
 def test_same_inputs_same_bytes(tmp_path):
