@@ -10,6 +10,7 @@ arguments into the same folder it refuses (exit status 1).
 from __future__ import annotations
 
 import argparse
+import os
 
 from .cli import (_number, _out, add_contact_arguments, add_model_arguments, add_test_arguments,
                   add_tws_arguments, contact_from_args, enable_x64_if, load_model, register_command,
@@ -36,13 +37,50 @@ def _configure(p: argparse.ArgumentParser) -> None:
                         "(default: %(default)s)")
     g.add_argument("--batch-size", type=_number("int", 1), default=64, metavar="B", dest="batch_size",
                    help="grasps per kernel call inside a chunk (speed only; default: %(default)s)")
+    g.add_argument("--host-devices", type=_number("int", 1), default=None, metavar="N", dest="host_devices",
+                   help="split the CPU into N JAX devices so that the kernels run on N cores (XLA_FLAGS="
+                        f"{HOST_DEVICE_FLAG}=N); speed only, the results do not change. Default: the CPUs "
+                        "this process may use; 1 turns it off. Takes effect in a fresh process (JAX not "
+                        "started yet) whose XLA_FLAGS does not already set a device count")
     add_contact_arguments(p)
     add_tws_arguments(p)
     add_test_arguments(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
 
+HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
+
+
+def split_host_cpu(n=None) -> bool:
+    """Ask XLA for ``n`` CPU devices (default: the CPUs available) before JAX starts its backend.
+
+    On a CPU one device runs a growth kernel on about one core (its loop of small steps is not
+    split by XLA's thread pool); compute_icr_batch spreads the finger problems over all local
+    devices, so with one device per core every core runs kernels (bench/host_devices.py has the
+    measurements).  Returns whether the flag was set: not when ``n`` <= 1, when XLA_FLAGS already
+    names a device count, or when JAX's backend has started in this process (the flag would be
+    ignored; e.g. ``cli.main`` called from a program that used JAX already).
+    """
+    if n is None:
+        try:
+            n = len(os.sched_getaffinity(0))
+        except AttributeError:  # pragma: no cover - not on Linux
+            n = os.cpu_count() or 1
+    flags = os.environ.get("XLA_FLAGS", "")
+    if n <= 1 or HOST_DEVICE_FLAG in flags:
+        return False
+    try:
+        from jax._src import xla_bridge  # no public query of this; a future jax may move it
+        if xla_bridge.backends_are_initialized():
+            return False
+    except Exception:  # pragma: no cover - cannot tell, so leave the backend alone
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICE_FLAG}={int(n)}".strip()
+    return True
+
+
 def _run(args: argparse.Namespace) -> int:
+    split_host_cpu(args.host_devices)   # first: before anything starts JAX's backend
     from .sweep import run_sweep
 
     enable_x64_if(args)
@@ -60,6 +98,8 @@ def _run(args: argparse.Namespace) -> int:
     if s["num_ok"]:
         _out(args, f"ICR points per grasp: mean {pts['mean']:.1f}, median {pts['median']:.1f}, "
                    f"min {pts['min']}, max {pts['max']}; total {pts['total']}")
+    import jax
+    _out(args, f"kernels ran on {jax.local_device_count()} {jax.default_backend()} device(s)")
     _out(args, f"wrote {args.out}")
     return 0
 

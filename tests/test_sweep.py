@@ -189,6 +189,27 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
         sweep.run_sweep(cup, tmp_path / "file", count=4)
 
 
+def test_host_devices_change_speed_not_files(reference, tmp_path):
+    # three XLA CPU devices (whatever the machine's CPUs: XLA makes them anyway) against the
+    # reference run with the default (one per CPU here): the same result files byte for byte
+    out = tmp_path / "three"
+    r = subprocess.run(_cli(out, "--host-devices", "3"), cwd=REPO, env=_env(), capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "kernels ran on 3 cpu device(s)" in r.stdout, r.stdout
+    assert _result_files(out) == _result_files(reference)
+    # an XLA_FLAGS device count set by the user is left alone
+    env = dict(_env(), XLA_FLAGS="--xla_force_host_platform_device_count=1")
+    r = subprocess.run(_cli(tmp_path / "one", "--host-devices", "2"), cwd=REPO, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "kernels ran on 1 cpu device(s)" in r.stdout, r.stdout
+    assert _result_files(tmp_path / "one") == _result_files(reference)
+    r = subprocess.run(_cli(tmp_path / "bad", "--host-devices", "0"), cwd=REPO, env=_env(), capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 2 and "--host-devices" in r.stderr
+
+
 def test_drawn_hulls_are_reused_within_the_memory_budget(tmp_path, monkeypatch):
     """The sweep hands random_grasps' hulls to its batches up to HULL_MEMORY bytes; with the
     budget for about one and a half chunks, the first chunk gets hulls, the rest computes its own,
