@@ -302,9 +302,10 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     K = W64.shape[2]
     compiled = {k[3:7] for k in _seen_shapes if k[:3] == (test, explore, strategy)}
     for (Z, R), idx in sorted(plan_capacities(groups, lambda z, r: (F, z, r, K) in compiled).items()):
-        for s0 in range(0, len(idx), batch_size):
-            sub = idx[s0:s0 + batch_size]
-            ok, stats = runner.run([preps[i] for i in sub], batch_size, W64, wscale, R)
+        bs = _group_batch_size(len(idx), batch_size, N, S)
+        for s0 in range(0, len(idx), bs):
+            sub = idx[s0:s0 + bs]
+            ok, stats = runner.run([preps[i] for i in sub], bs, W64, wscale, R)
             masks[sub] = ok
             n_host[sub] += stats["host_decisions"]
             n_lp[sub] += stats["lp_solves"]
@@ -326,6 +327,24 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
 
 
 _seen_shapes: set = set()
+
+# problems x vertices above which a call's padding problems cost more than their compile saves
+PAD_ENTRIES = 1 << 22
+
+
+def _group_batch_size(n: int, batch_size: int, N: int, S: int) -> int:
+    """Grasps per kernel call for a capacity group of ``n`` grasps.
+
+    Calls are padded to ``batch_size`` grasps so that every call shares one compiled shape;
+    but each padding problem still carries (S + 1)-long masks, overrides and queue stamps
+    through every run (measured on a 186k-vertex mesh, one grasp: 0.41 s per call padded to
+    64 grasps, 0.09 s padded to 8).  Where the padded call's (problems x vertices) exceed
+    PAD_ENTRIES, a group smaller than ``batch_size`` runs at the next power of two of its size
+    instead (few distinct shapes, and no extra compile: the group has no full call).
+    """
+    if n >= batch_size or batch_size * N * (S + 1) <= PAD_ENTRIES:
+        return batch_size
+    return min(batch_size, 1 << max(n - 1, 0).bit_length())
 
 # cost model of plan_capacities: a new kernel shape compiles in a few seconds (primitive about
 # 2.5 s, LP about 5 s on the 2-core machine); a padded row costs about 2 us per grasp

@@ -555,6 +555,30 @@ def test_min_zone_rows_same_regions_one_shape():
             icr.compute_icr_batch(obj, g, contact=c, tws=TWS, min_zone_rows=bad)
 
 
+def test_small_groups_on_big_meshes_run_unpadded(monkeypatch):
+    """A capacity group smaller than batch_size runs at the next power of two of its size where
+    padding would carry large (problems x vertices) arrays; the regions do not change."""
+    from icr_jax import batch as bmod
+
+    assert bmod._group_batch_size(3, 64, 4, 2911) == 64             # 64 * 4 * 2912 entries: padded
+    assert bmod._group_batch_size(3, 64, 4, 186303) == 4            # a 186k-vertex mesh: 4 grasps
+    assert bmod._group_batch_size(1, 64, 4, 186303) == 1
+    assert bmod._group_batch_size(17, 64, 4, 186303) == 32
+    assert bmod._group_batch_size(64, 64, 4, 186303) == 64          # full calls keep their shape
+    assert bmod._group_batch_size(100, 64, 4, 186303) == 64
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g, h = icr.random_grasps(obj, c, 4, 3, seed=21, return_hulls=True)
+    R = max(zmod.rows_needed(x) for x in h)
+    plain = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, hulls=h, min_zone_rows=R)
+    monkeypatch.setattr(bmod, "PAD_ENTRIES", 0)                      # the cup as if it were big
+    before = set(bmod._seen_shapes)
+    small = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, hulls=h, min_zone_rows=R)
+    np.testing.assert_array_equal(plain.masks, small.masks)
+    D = jax.local_device_count()
+    assert {k[3] for k in set(bmod._seen_shapes) - before} == {-(-4 * 4 // D) * D}   # 4 grasps, not 64
+
+
 def test_prepared_reused_across_tests():
     """prepared= (prepare_batch once) gives the regions of the plain calls for both tests, and
     is refused for other grasps, another contact model or another TWS."""
