@@ -96,6 +96,20 @@ def _check_grasps(obj, grasps):
     return g
 
 
+def _rows_ok(obj: GraspObject, g: np.ndarray):
+    """(B,) bool: the rows of ``g`` (B, N) that ``check_grasp`` accepts, decided for all rows at once
+    (ids in range, none repeated); None for a dtype that needs check_grasp's own handling."""
+    if g.dtype == bool or not np.issubdtype(g.dtype, np.integer):
+        return None
+    s = np.sort(g, axis=1)
+    return (s[:, 0] >= 0) & (s[:, -1] < obj.num_points) & np.all(s[:, 1:] != s[:, :-1], axis=1)
+
+
+def _row_ids(obj: GraspObject, row, ok) -> np.ndarray:
+    """check_grasp(obj, row), skipped for a row already known valid (``ok`` from _rows_ok)."""
+    return np.array(row, np.int64) if ok else check_grasp(obj, row)   # a copy, as check_grasp gives
+
+
 def _hull_of(h, ids: np.ndarray, W64: np.ndarray) -> bool:
     """Whether hull ``h`` was computed from the wrenches of grasp ``ids`` in table W64 (S, M, K)."""
     K = W64.shape[2]
@@ -122,13 +136,14 @@ def _check_hulls(obj, hulls, W64, g):
     if hulls is None:
         return [None] * len(g)
     hulls = _per_grasp("hulls", hulls, len(g), "GraspWrenchSpace (one per grasp)")
+    ok = _rows_ok(obj, g)
     for i, (h, row) in enumerate(zip(hulls, g)):
         if h is None:
             continue
         if not isinstance(h, GraspWrenchSpace):
             raise InvalidOptionError(f"hulls[{i}] must be a GraspWrenchSpace or None, got {type(h).__name__}")
         try:
-            r = check_grasp(obj, row)
+            r = _row_ids(obj, row, ok is not None and ok[i])
         except InvalidGraspError:
             continue
         if not _hull_of(h, r, W64):
@@ -175,10 +190,13 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     g = _check_grasps(obj, grasps)
     hulls = _check_hulls(obj, hulls, W64, g)
 
+    ok = _rows_ok(obj, g)
+    valid = [False] * len(g) if ok is None else ok.tolist()
+
     def one(args):
-        row, hull = args
+        row, hull, known = args
         try:
-            ids = check_grasp(obj, row)
+            ids = _row_ids(obj, row, known)
         except InvalidGraspError as exc:
             return PreparedGrasp(np.asarray(row).astype(np.int64, copy=False) if np.asarray(row).dtype.kind in "iu"
                                  else np.zeros(len(row), np.int64), Status.INVALID_GRASP, str(exc),
@@ -189,9 +207,9 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     if all(h is not None for h in hulls):
         threads = 1  # no Qhull left to run: the rest is short numpy work that threads only slow down
     if threads == 1 or len(g) < 4:
-        return [one(a) for a in zip(g, hulls)]
+        return [one(a) for a in zip(g, hulls, valid)]
     with ThreadPoolExecutor(threads) as pool:
-        return list(pool.map(one, zip(g, hulls), chunksize=max(1, len(g) // (4 * threads))))
+        return list(pool.map(one, zip(g, hulls, valid), chunksize=max(1, len(g) // (4 * threads))))
 
 
 def _threads(threads) -> int:

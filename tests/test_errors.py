@@ -431,6 +431,45 @@ def test_batch_reports_a_status_per_grasp_and_never_raises(cup):
         icr.compute_icr_batch(cup, [NOT_FC]).result(0, throw=True)
 
 
+def test_batch_row_checks_at_once_match_check_grasp(cup):
+    """Integer rows are checked for all rows at once (batch._rows_ok); every row gets the verdict
+    and message check_grasp gives it alone, with and without hulls."""
+    from hypothesis import given, settings, strategies as st
+    from icr_jax import batch
+    from icr_jax.icr import check_grasp
+
+    S = cup.num_points
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.lists(st.lists(st.integers(-3, S + 2) | st.sampled_from([0, 1, S - 1]), min_size=4, max_size=4),
+                    min_size=1, max_size=6))
+    def prop(rows):
+        g = np.array(rows, np.int64)
+        want = []
+        for r in g:
+            try:
+                check_grasp(cup, r)
+                want.append(True)
+            except icr.InvalidGraspError:
+                want.append(False)
+        assert batch._rows_ok(cup, g).tolist() == want
+
+    prop()
+    assert batch._rows_ok(cup, np.array([[0.0, 1, 2, 3]])) is None     # floats: check_grasp's own path
+    rows = np.array([list(data.CUP_GRASP), [5, 5, 6, 7], [0, 1, 2, S], [-4, 1, 2, 3]], np.int32)
+    W = icr.primitive_wrenches(cup, icr.Frictional(0.5, 8))
+    hull = icr.grasp_wrench_space(W[list(data.CUP_GRASP)])
+    for hulls in (None, [hull, None, None, None]):
+        b = icr.compute_icr_batch(cup, rows, hulls=hulls)
+        assert b.status.tolist() == [Status.OK] + [Status.INVALID_GRASP] * 3
+        assert "repeated" in b.messages[1] and str(S) in b.messages[2] and "-4" in b.messages[3]
+        assert b.grasps.dtype == np.int64 and b.grasps[0].tolist() == list(data.CUP_GRASP)
+    preps = batch.prepare_batch(cup, rows, icr.Frictional(0.5, 8), icr.InsphereTWS(0.75))
+    assert preps[0].grasp.base is None or preps[0].grasp.base is not rows    # a copy, not a view
+    rows[0, 0] = 7
+    assert preps[0].grasp.tolist() == list(data.CUP_GRASP)
+
+
 @pytest.mark.parametrize("grasps, kw, cls, needles", [
     ([[1, 2, 3, 4], [1, 2]], {}, icr.InvalidGraspError, ["equal length"]),
     ([1, 2, 3, 4], {}, icr.InvalidGraspError, ["(4,)"]),
