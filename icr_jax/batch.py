@@ -127,16 +127,16 @@ def _per_grasp(name: str, value, B: int, what: str) -> list:
     return out
 
 
-def _check_hulls(obj, hulls, W64, g):
+def _check_hulls(obj, hulls, W64, g, ok):
     """The hulls given to compute_icr_batch, checked against the grasps' own wrenches.
 
-    Rows that are not valid grasps are left to prepare_batch (status INVALID_GRASP)."""
+    ``ok``: _rows_ok(obj, g).  Rows that are not valid grasps are left to prepare_batch (status
+    INVALID_GRASP)."""
     from .gws import GraspWrenchSpace
 
     if hulls is None:
         return [None] * len(g)
     hulls = _per_grasp("hulls", hulls, len(g), "GraspWrenchSpace (one per grasp)")
-    ok = _rows_ok(obj, g)
     for i, (h, row) in enumerate(zip(hulls, g)):
         if h is None:
             continue
@@ -188,9 +188,8 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     _check_object(obj)
     W64 = wrench_table(obj, contact)
     g = _check_grasps(obj, grasps)
-    hulls = _check_hulls(obj, hulls, W64, g)
-
     ok = _rows_ok(obj, g)
+    hulls = _check_hulls(obj, hulls, W64, g, ok)
     valid = [False] * len(g) if ok is None else ok.tolist()
 
     def one(args):
