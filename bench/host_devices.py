@@ -8,15 +8,14 @@ device per core (``XLA_FLAGS=--xla_force_host_platform_device_count=N``) both co
 LP 5.6 -> 3.7 ms per grasp, primitive 1.8 -> 1.65 ms).  Regions do not depend on it (the
 sharded path is tested against the single-device one).
 
-Users get the same by exporting that flag before starting Python; the scripts do it for
-themselves unless ``--host-devices 1`` is given or XLA_FLAGS already names a device count.
+Users get the same by exporting that flag before starting Python (``icr-jax sweep`` sets it
+itself); the scripts do it for themselves unless ``--host-devices 1`` is given or XLA_FLAGS
+already names a device count.
 """
 from __future__ import annotations
 
 import os
 import sys
-
-FLAG = "--xla_force_host_platform_device_count"
 
 
 def requested(argv) -> int:
@@ -36,12 +35,10 @@ def split_cpu(argv=None) -> str:
     """Add the device-count flag to XLA_FLAGS unless it is there already; return XLA_FLAGS.
 
     Must run before JAX creates its CPU backend (the first array or device query); the scripts
-    record ``jax.devices()`` in their output, so a run can be checked afterwards.
+    record ``jax.devices()`` in their output, so a run can be checked afterwards.  The flag is
+    set by ``icr_jax.cli.split_host_cpu``, as for ``icr-jax sweep --host-devices``.
     """
-    flags = os.environ.get("XLA_FLAGS", "")
-    if FLAG not in flags:
-        n = requested(sys.argv[1:] if argv is None else argv)
-        if n > 1:
-            flags = f"{flags} {FLAG}={n}".strip()
-            os.environ["XLA_FLAGS"] = flags
-    return flags
+    from icr_jax.cli import split_host_cpu   # imports JAX without starting its backend
+
+    split_host_cpu(requested(sys.argv[1:] if argv is None else argv))
+    return os.environ.get("XLA_FLAGS", "")

@@ -10,11 +10,10 @@ arguments into the same folder it refuses (exit status 1).
 from __future__ import annotations
 
 import argparse
-import os
 
-from .cli import (_number, _out, add_contact_arguments, add_model_arguments, add_test_arguments,
-                  add_tws_arguments, contact_from_args, enable_x64_if, load_model, register_command,
-                  tws_from_args)
+from .cli import (HOST_DEVICE_FLAG, _number, _out, add_contact_arguments, add_model_arguments,
+                  add_test_arguments, add_tws_arguments, contact_from_args, enable_x64_if, load_model,
+                  register_command, split_host_cpu, tws_from_args)
 
 __all__ = []
 
@@ -46,37 +45,6 @@ def _configure(p: argparse.ArgumentParser) -> None:
     add_tws_arguments(p)
     add_test_arguments(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
-
-
-HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
-
-
-def split_host_cpu(n=None) -> bool:
-    """Ask XLA for ``n`` CPU devices (default: the CPUs available) before JAX starts its backend.
-
-    On a CPU one device runs a growth kernel on about one core (its loop of small steps is not
-    split by XLA's thread pool); compute_icr_batch spreads the finger problems over all local
-    devices, so with one device per core every core runs kernels (bench/host_devices.py has the
-    measurements).  Returns whether the flag was set: not when ``n`` <= 1, when XLA_FLAGS already
-    names a device count, or when JAX's backend has started in this process (the flag would be
-    ignored; e.g. ``cli.main`` called from a program that used JAX already).
-    """
-    if n is None:
-        try:
-            n = len(os.sched_getaffinity(0))
-        except AttributeError:  # pragma: no cover - not on Linux
-            n = os.cpu_count() or 1
-    flags = os.environ.get("XLA_FLAGS", "")
-    if n <= 1 or HOST_DEVICE_FLAG in flags:
-        return False
-    try:
-        from jax._src import xla_bridge  # no public query of this; a future jax may move it
-        if xla_bridge.backends_are_initialized():
-            return False
-    except Exception:  # pragma: no cover - cannot tell, so leave the backend alone
-        return False
-    os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICE_FLAG}={int(n)}".strip()
-    return True
 
 
 def _run(args: argparse.Namespace) -> int:
