@@ -158,11 +158,12 @@ def _check_prepared(obj: GraspObject, prepared, W64: np.ndarray, g: np.ndarray, 
     from .tws import epsilon
 
     prepared = _per_grasp("prepared", prepared, len(g), "PreparedGrasp (prepare_batch)")
+    ok = _rows_ok(obj, g)
     for i, (p, row) in enumerate(zip(prepared, g)):
         if not isinstance(p, PreparedGrasp):
             raise InvalidOptionError(f"prepared[{i}] must be a PreparedGrasp, got {type(p).__name__}")
         try:
-            r = check_grasp(obj, row)
+            r = _row_ids(obj, row, ok is not None and ok[i])
         except InvalidGraspError:
             if p.status != Status.INVALID_GRASP:
                 raise InvalidOptionError(f"prepared[{i}] is not the preparation of grasp row {i}") from None
@@ -283,7 +284,6 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     if prepared is not None:
         if hulls is not None:
             raise InvalidOptionError("give hulls or prepared, not both")
-        _check_object(obj)
         preps = _check_prepared(obj, prepared, wrench_table(obj, contact), _check_grasps(obj, grasps), tws)
     else:
         preps = prepare_batch(obj, grasps, contact, tws, threads, hulls)
