@@ -32,7 +32,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .errors import InvalidOptionError
-from .inclusion import decide, decide_lanes
+from .inclusion import LaneZones, decide, decide_lanes, lane_zones
 from .zones import PAD, ZoneTable
 
 __all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
@@ -141,7 +141,7 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
     und = jnp.zeros((F + 1, S + 1), bool)
     overflow = jnp.zeros((F + 1,), bool)
 
-    def lane_zones(f):
+    def lane_zones_of(f):
         # a lane's copy of its problem's zones; an idle lane (f = F) gets padding (PAD passes
         # at once, so idle lanes cost no stage-3 work)
         g = jnp.minimum(f, F - 1)
@@ -150,7 +150,11 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
             a, ee = jnp.swapaxes(AT.normals[ids], 1, 2), AT.offsets[ids]
         else:
             a, ee = AT[g], e[g]
-        return a, jnp.where(f < F, ee, PAD), band[g]
+        ee = jnp.where(f < F, ee, PAD)
+        if test == "roa":
+            return a, ee, band[g]
+        # laid out once per problem for the test's matrix products (inclusion.LaneZones)
+        return (*lane_zones(a, ee), band[g])
 
     def take(q, h, t):
         ids = lax.dynamic_slice(q, (h,), (C,))
@@ -159,8 +163,12 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
 
     def test_lanes(queue, head, tail, lane_f, zl):
         ids, valid = jax.vmap(take)(queue, head, tail)              # (L, C)
-        ATl, el, bl = zl
-        passes, decided = decide_lanes(test, None, el, W[ids], bl, valid=valid, AT=ATl)
+        if test == "roa":
+            ATl, el, bl = zl
+            passes, decided = decide_lanes(test, None, el, W[ids], bl, valid=valid, AT=ATl)
+        else:
+            passes, decided = decide_lanes(test, None, None, W[ids], zl[2], valid=valid,
+                                           zones=LaneZones(zl[0], zl[1]))
         o = overrides[jnp.minimum(lane_f, F - 1)[:, None], ids]   # idle lanes: no valid ids
         unsure = valid & ~decided & (o == UNKNOWN)
         guess = jnp.where(optimistic, passes | ~decided, passes)
@@ -180,7 +188,7 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
         # only the lanes that took a new problem copy its zones (a gather of every lane's
         # zones each step would copy L Z R K values per step, as much as the test reads)
         def one(l, zl):
-            return lax.cond(done[l], lambda z: tuple(b.at[l].set(v) for b, v in zip(z, lane_zones(new_f[l]))),
+            return lax.cond(done[l], lambda z: tuple(b.at[l].set(v) for b, v in zip(z, lane_zones_of(new_f[l]))),
                             lambda z: z, zl)
         return lax.fori_loop(0, L, one, zl)
 
@@ -211,7 +219,7 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
         return lane_f, queue, head, tail, stamp, ovf, member, und, overflow, nxt, steps + 1, zl
 
     init = (lane_f, queue, head, tail, stamp, ovf, member, und, overflow,
-            jnp.int32(min(L, F)), jnp.int32(0), jax.vmap(lane_zones)(lane_f))
+            jnp.int32(min(L, F)), jnp.int32(0), jax.vmap(lane_zones_of)(lane_f))
     out = lax.while_loop(cond, body, init)
     member, und, overflow, steps = out[6], out[7], out[8], out[10]
     return Growth(member[:F, :S], und[:F, :S], overflow[:F], steps)

@@ -23,13 +23,15 @@ from __future__ import annotations
 
 import itertools
 from functools import lru_cache
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-__all__ = ["LP_THRESHOLD", "KEY_ROWS", "decide", "decide_lanes", "decide_lanes_dense",
-           "decide_host", "band_for"]
+__all__ = ["LP_THRESHOLD", "KEY_ROWS", "LaneZones", "lane_zones", "decide", "decide_lanes",
+           "decide_lanes_dense", "decide_host", "band_for"]
 
 LP_THRESHOLD = 1e-9
 # rows of each zone that stage 1 of decide_lanes tests against every column
@@ -39,11 +41,43 @@ LP_ITERATIONS = 15
 TESTS = ("primitive", "lp", "roa")
 
 
+# the products are matmuls: full float32 on every backend (a GPU would use TF32 by default,
+# whose rounding the decision band does not cover)
+_EXACT = lax.Precision.HIGHEST
+
+
+class LaneZones(NamedTuple):
+    """Zones of L lanes laid out for ``decide_lanes``'s matrix products.
+
+    Each facet row is (a, e): the offset is a (K+1)-th coordinate, paired with a constant 1
+    appended to every wrench, so a . w + e is one product and each stage one batched matmul
+    (on the CPU 1.5-3x faster than the same sums written elementwise).
+
+    Attributes:
+      key: (L, K+1, Z*R0) the first R0 (key) rows of each zone, zone-major along the last axis
+        (stage 1's operand, so that it needs no transpose per call).
+      rows: (L, Z, K+1, R) every row of each zone (stages 2 and 3; a (lane, zone) is one
+        contiguous block, which XLA gathers far faster than a strided one).
+    """
+
+    key: jax.Array
+    rows: jax.Array
+
+
+def lane_zones(AT, e, key_rows: int = KEY_ROWS) -> LaneZones:
+    """``LaneZones`` of zones AT (..., Z, K, R) (rows last) and offsets e (..., Z, R)."""
+    ATa = jnp.concatenate([AT, e[..., None, :]], axis=-2)          # (..., Z, K+1, R)
+    *lead, Z, K1, R = ATa.shape
+    R0 = min(int(key_rows), R)
+    key = jnp.swapaxes(ATa[..., :R0], -3, -2).reshape(tuple(lead) + (K1, Z * R0))
+    return LaneZones(key, ATa)
+
+
 def band_for(dtype, scale: float) -> float:
     """Decision margin for values of magnitude ``scale`` computed in ``dtype``.
 
-    A value a.w + e sums 6 products of unit-scale terms: 64 ulps of the scale bounds its
-    rounding error with room to spare (float32: 7.6e-6 x scale, float64: 1.4e-14 x scale).
+    A value a.w + e sums 7 products of unit-scale terms (6 wrench coordinates and the offset):
+    64 ulps of the scale bounds its rounding error with room to spare (float32: 7.6e-6 x scale, float64: 1.4e-14 x scale).
     """
     return float(64.0 * np.finfo(np.dtype(dtype)).eps * scale)
 
@@ -137,7 +171,8 @@ def _lp_pairs(G, thr_pass, thr_fail):
 
 
 def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: int = KEY_ROWS,
-                 lp_capacity: int = 4, lp_iterations: int = LP_ITERATIONS, valid=None, AT=None):
+                 lp_capacity: int = 4, lp_iterations: int = LP_ITERATIONS, valid=None, AT=None,
+                 zones=None):
     """Certified decisions for L lanes of C candidates each, every lane with its own finger's zones.
 
     Args:
@@ -147,7 +182,9 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
       lp_capacity, lp_iterations: LPs solved at once in stage 4, and the iterations spent.
       valid: optional (L, C) bool; the other candidates (queue padding) get no stage 3 or 4
         work, and their flags are meaningless.
-      AT: optional (L, Z, K, R), A with rows last (the growth kernel's layout); A may then be None.
+      AT: optional (L, Z, K, R), A with rows last; A may then be None.
+      zones: optional ``LaneZones`` (the growth kernel's layout, built once per problem); A, AT
+        and e are then not used, and ``key_rows`` is the one the layout was built with.
     Returns:
       (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
@@ -171,40 +208,41 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     unstaged test (``decide_lanes_dense``).
     """
     if test == "roa":
-        return decide_lanes_dense(test, jnp.swapaxes(AT, 2, 3) if A is None else A, e, Wc, band)
+        if A is None:
+            A = jnp.swapaxes(AT, 2, 3)
+        return decide_lanes_dense(test, A, e, Wc, band)
     if test not in TESTS:
         raise ValueError(f"unknown test {test!r}")
     lp = test == "lp"
-    # rows last: the products below are written as sums over k of broadcast products, which
-    # XLA fuses with the reductions over rows (an einsum would materialise every value first)
-    AT = jnp.swapaxes(A, 2, 3) if AT is None else AT             # (L, Z, K, R); A unused then
-    L, Z, K, R = AT.shape
+    if zones is None:
+        zones = lane_zones(jnp.swapaxes(A, 2, 3) if AT is None else AT, e, key_rows)
+    L, Z, K1, R = zones.rows.shape
+    R0 = zones.key.shape[-1] // Z
     C, M = Wc.shape[1], Wc.shape[2]
-    R0 = min(int(key_rows), R)
+    # a constant 1 per wrench multiplies the offset row: a . w + e in one product
+    Wa = jnp.concatenate([Wc, jnp.ones(Wc.shape[:-1] + (1,), Wc.dtype)], axis=-1)   # (L, C, M, K+1)
     thr = LP_THRESHOLD if lp else 0.0
     tp = thr - band                                              # (L,) pass below
     tf = thr + band                                              # (L,) fail above
     b4 = tf[:, None, None, None]
 
-    # stage 1: key rows, every column
-    GA = e[:, None, :, None, :R0]
-    for k in range(K):
-        GA = GA + AT[:, None, :, None, k, :R0] * Wc[:, :, None, :, k, None]   # (L, C, Z, M, R0)
-    colA = GA.max(axis=-1)                                       # (L, C, Z, M)
+    # stage 1: key rows, every column: one (C M, K+1) x (K+1, Z R0) product per lane
+    GA = jnp.matmul(Wa.reshape(L, C * M, K1), zones.key, precision=_EXACT).reshape(L, C, M, Z, R0)
+    colA = jnp.swapaxes(GA.max(axis=-1), 2, 3)                   # (L, C, Z, M)
     if lp:
-        rowmin = GA.min(axis=3)                                  # (L, C, Z, R0)
+        rowmin = GA.min(axis=2)                                  # (L, C, Z, R0)
         zfail = jnp.any(rowmin > b4, axis=-1)                    # (L, C, Z)
     else:
         zfail = jnp.all(colA > b4, axis=-1)
-    # stage 2: the best column on the key rows against the remaining rows
+    # stage 2: the best column on the key rows against all rows (the key rows again: 8% more
+    # work than the others alone, cheaper than a second copy of the zones without them)
     best = jnp.argmin(colA, axis=-1)                             # (L, C, Z)
     dmax = jnp.take_along_axis(colA, best[..., None], axis=-1)[..., 0]
     if R0 < R:
-        wb = jnp.take_along_axis(Wc[:, :, None], best[..., None, None], axis=3)[:, :, :, 0]   # (L, C, Z, K)
-        GB = e[:, None, :, R0:]
-        for k in range(K):
-            GB = GB + AT[:, None, :, k, R0:] * wb[:, :, :, k, None]          # (L, C, Z, R - R0)
-        dmax = jnp.maximum(dmax, GB.max(axis=-1))
+        wb = jnp.take_along_axis(Wa[:, :, None], best[..., None, None], axis=3)[:, :, :, 0]   # (L, C, Z, K+1)
+        # batched over (lane, zone): (C, K+1) x (K+1, R)
+        GB = jnp.einsum("lczk,lzkr->lzcr", wb, zones.rows, precision=_EXACT)          # (L, Z, C, R)
+        dmax = jnp.swapaxes(GB.max(axis=-1), 1, 2)
     zpass = dmax <= tp[:, None, None]
     zfail = zfail & ~zpass
     open_ = ~zpass & ~jnp.any(zfail, axis=-1, keepdims=True)
@@ -214,14 +252,13 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     # stage 3: the full test on the open pairs, a group at a time
     T = L * C * Z
     P = max(1, min(int(open_capacity), T))
+    blocks = zones.rows.reshape(L * Z, K1 * R)
 
     def pair_values(idx):
         take = jnp.minimum(idx, T - 1)
         li, ci, zi = take // (C * Z), (take // Z) % C, take % Z
-        a, w = AT[li, zi], Wc[li, ci]                             # (P, K, R), (P, M, K)
-        G = e[li, zi][:, None, :]
-        for k in range(K):
-            G = G + a[:, None, k, :] * w[:, :, k, None]           # (P, M, R)
+        a = blocks[li * Z + zi].reshape(-1, K1, R)                # (P, K+1, R)
+        G = jnp.einsum("pmk,pkr->pmr", Wa[li, ci], a, precision=_EXACT)      # (P, M, R)
         return G, li
 
     def record(zpass, zfail, idx, ok, fail):
