@@ -77,7 +77,8 @@ def band_for(dtype, scale: float) -> float:
     """Decision margin for values of magnitude ``scale`` computed in ``dtype``.
 
     A value a.w + e sums 7 products of unit-scale terms (6 wrench coordinates and the offset):
-    64 ulps of the scale bounds its rounding error with room to spare (float32: 7.6e-6 x scale, float64: 1.4e-14 x scale).
+    64 ulps of the scale bounds its rounding error with room to spare (float32: 7.6e-6 x scale,
+    float64: 1.4e-14 x scale).
     """
     return float(64.0 * np.finfo(np.dtype(dtype)).eps * scale)
 
@@ -356,25 +357,37 @@ def lp_interior_point(G, thr_pass, thr_fail, iterations: int = LP_ITERATIONS, va
     # LP is scaled by a power of two (exact) so the iteration sees values of order one
     Gr = jnp.where(real[:, None, :], G, G[:, :, :1])
     sc = jnp.exp2(jnp.round(jnp.log2(jnp.maximum(jnp.max(jnp.abs(Gr), axis=(1, 2)), 1e-30))))
-    B = jnp.swapaxes(Gr / sc[:, None, None], 1, 2)                # (P, R, M)
+    B = Gr / sc[:, None, None]                                    # (P, M, R)
     tp, tf = thr_pass / sc, thr_fail / sc
-    one_m = jnp.ones((M,), dt)
+    # the products with vectors are written as broadcast products and sums, which XLA fuses
+    # with the elementwise work around them (as dots, each was a separate call: the
+    # iteration is a few dozen small operations, so their fixed costs were most of its time)
+
+    def cols(v):                                                  # (P, M) -> B^T v: (P, R)
+        return jnp.sum(B * v[:, :, None], axis=1)
+
+    def rows(u):                                                  # (P, R) -> B u: (P, M)
+        return jnp.sum(B * u[:, None, :], axis=2)
+
     a = jnp.full((P, M), 1.0 / M, dt)
-    Ba = jnp.einsum("prm,pm->pr", B, a)
+    Ba = cols(a)
     z = Ba.max(axis=1) + 1.0
     s = z[:, None] - Ba
     y = jnp.full((P, R), 1.0 / R, dt)
     lam = jnp.ones((P, M), dt)
     nu = jnp.zeros((P,), dt)
     sigma = 0.1
+    eye = jnp.eye(M, dtype=dt)
+    ones_m1 = jnp.ones((P, M, 1), dt)
+    last = jnp.concatenate([jnp.ones((P, 1, M), dt), jnp.zeros((P, 1, 2), dt)], axis=2)   # (P, 1, M+2)
 
     def certify(a, y):
         ah = jnp.maximum(a, 0.0)
         ah = ah / jnp.sum(ah, axis=1, keepdims=True)
         yh = jnp.maximum(y, 0.0)
         yh = yh / jnp.sum(yh, axis=1, keepdims=True)
-        up = jnp.einsum("prm,pm->pr", B, ah).max(axis=1)
-        lo = jnp.einsum("prm,pr->pm", B, yh).min(axis=1)
+        up = cols(ah).max(axis=1)
+        lo = rows(yh).min(axis=1)
         # an iterate that has broken down (inf/nan) certifies nothing: XLA's max may skip NaNs
         fa = jnp.all(jnp.isfinite(ah), axis=1) & jnp.isfinite(up)
         fy = jnp.all(jnp.isfinite(yh), axis=1) & jnp.isfinite(lo)
@@ -390,26 +403,27 @@ def lp_interior_point(G, thr_pass, thr_fail, iterations: int = LP_ITERATIONS, va
     def body(c):
         it, a, z, s, y, lam, nu, ok, fail = c
         mu = (jnp.sum(s * y, axis=1) + jnp.sum(a * lam, axis=1)) / (R + M)
-        Ba = jnp.einsum("prm,pm->pr", B, a)
+        Ba = cols(a)
         rp1 = s - z[:, None] + Ba
         rp2 = jnp.sum(a, axis=1) - 1.0
         rd1 = 1.0 - jnp.sum(y, axis=1)
-        rd2 = jnp.einsum("prm,pr->pm", B, y) - lam - nu[:, None]
         rc1 = sigma * mu[:, None] - s * y
         rc2 = sigma * mu[:, None] - lam * a
         Ds = y / s
-        H = jnp.einsum("prm,pr,prn->pmn", B, Ds, B) + jnp.eye(M, dtype=dt) * (lam / a)[:, :, None]
-        g = jnp.einsum("prm,pr->pm", B, Ds)
         t = rc1 / s + Ds * rp1
-        b1 = -rd2 - jnp.einsum("prm,pr->pm", B, t) + rc2 / a
+        H = jnp.einsum("pmr,pnr->pmn", B * Ds[:, None, :], B, precision=_EXACT) + eye * (lam / a)[:, :, None]
+        g = rows(Ds)
+        b1 = lam + nu[:, None] - rows(y + t) + rc2 / a           # -rd2 - B t + rc2 / a
         b2 = rd1 - jnp.sum(t, axis=1)
-        Kt = jnp.zeros((P, M + 2, M + 2), dt)
-        Kt = Kt.at[:, :M, :M].set(H).at[:, :M, M].set(-g).at[:, :M, M + 1].set(-1.0)
-        Kt = Kt.at[:, M, :M].set(g).at[:, M, M].set(-jnp.sum(Ds, axis=1)).at[:, M + 1, :M].set(one_m)
+        # the (M+2) x (M+2) Newton system [[H, -g, -1], [g^T, -sum Ds, 0], [1^T, 0, 0]]
+        Kt = jnp.concatenate([
+            jnp.concatenate([H, -g[:, :, None], -ones_m1], axis=2),
+            jnp.concatenate([g, -jnp.sum(Ds, axis=1, keepdims=True), jnp.zeros((P, 1), dt)], axis=1)[:, None, :],
+            last], axis=1)
         rhs = jnp.concatenate([b1, b2[:, None], -rp2[:, None]], axis=1)
         sol = jnp.linalg.solve(Kt, rhs[..., None])[..., 0]
         da, dz, dnu = sol[:, :M], sol[:, M], sol[:, M + 1]
-        ds = -rp1 + dz[:, None] - jnp.einsum("prm,pm->pr", B, da)
+        ds = -rp1 + dz[:, None] - cols(da)
         dy = (rc1 - y * ds) / s
         dl = (rc2 - lam * da) / a
         ap = jnp.minimum(1.0, 0.99 * jnp.minimum(step_len(s, ds), step_len(a, da)))

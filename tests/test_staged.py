@@ -165,6 +165,50 @@ def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
         assert not np.asarray(staged[1]).all()
 
 
+@pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
+def test_interior_point_certificates_match_highs(dtype):
+    """Stage 4's solver on hard LPs of real cup zones (the pairs that no column, segment, row or
+    two-row mix settles): every pass it certifies has HiGHS value <= the threshold, every fail
+    a value above it, and it settles most of them (a broken iteration would settle none and
+    only cost host time, which no decision test would notice)."""
+    obj, c, preps, zs, cands, _ = _cup_lanes(0.8)
+    W64 = wrench_table(obj, c)
+    Wd, _, wscale = core.device_tables(obj, c, dtype)
+    hard = []
+    for j, z in enumerate(zs):
+        for n in range(z.facets.shape[0]):
+            A, e = z.finger(n)
+            for s in cands[4 * j + n][cands[4 * j + n] < obj.num_points]:
+                G = np.matmul(A, W64[s].T) + e[..., None]                # (Z, R, M)
+                for zi in range(int(z.count[n])):
+                    Gz = G[zi][e[zi] > -1e29]
+                    if (Gz.max(axis=0) <= 0).any() or (Gz.min(axis=1) > 0).any():
+                        continue                                         # a column or a row settles it
+                    if inclusion._segment_ok_host(Gz, 0.0) or inclusion._row_pair_fail_host(Gz, 0.0):
+                        continue
+                    hard.append((4 * j + n, int(s), zi))
+    assert len(hard) >= 8, len(hard)
+    hard = hard[:48]
+    R = max(zs[f // 4].facets.shape[2] for f, _, _ in hard)
+    G = np.full((len(hard), W64.shape[1], R), zmod.PAD)
+    value = np.zeros(len(hard))
+    band = np.zeros(len(hard))
+    for i, (f, s, zi) in enumerate(hard):
+        A, e = zs[f // 4].finger(f % 4)
+        Gz = (A[zi] @ W64[s].T + e[zi][:, None]).T                       # (M, R)
+        real = e[zi] > -1e29
+        G[i, :, :real.sum()] = Gz[:, real]
+        value[i] = inclusion.lp_value(Gz[:, real].T)
+        band[i] = core.decision_band(dtype, wscale, preps[f // 4].eps)
+    thr = inclusion.LP_THRESHOLD
+    ok, fail = jax.jit(inclusion.lp_interior_point)(jnp.asarray(G, dtype), jnp.asarray(thr - band, dtype),
+                                                    jnp.asarray(thr + band, dtype))
+    ok, fail = np.asarray(ok), np.asarray(fail)
+    assert not np.any(ok & fail)
+    assert np.all(value[ok] <= thr + 1e-7) and np.all(value[fail] > thr - 1e-7), (value[ok], value[fail])
+    assert (ok | fail).mean() >= 0.75, (ok | fail).mean()
+
+
 # ----------------------------------------------------------------------------- staged vs dense: synthetic zones
 
 L_, Z_, R_, M_, K_, C_ = 2, 3, 12, 4, 6, 6
