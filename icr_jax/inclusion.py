@@ -38,6 +38,10 @@ LP_THRESHOLD = 1e-9
 KEY_ROWS = 32
 # interior-point iterations for the LPs no cheap certificate settles (decide_lanes, stage 4)
 LP_ITERATIONS = 15
+# its centring parameter: on 256 cup grasps (L 10, mu 0.8) 0.3 left 51 vertices to the host
+# against 133 with 0.1 and 92 with 0.4 (LP test 6.1 -> 4.2-4.8 ms per grasp); 0.3 was also
+# the fastest at L 8, mu 0.5 and L 6, mu 0.8
+LP_CENTRING = 0.3
 TESTS = ("primitive", "lp", "roa")
 
 
@@ -340,8 +344,10 @@ def lp_interior_point(G, thr_pass, thr_fail, iterations: int = LP_ITERATIONS, va
     Newton steps reduce to one (M+2) x (M+2) system per LP; every iterate is turned into a
     primal point alpha (pass if max_r (G alpha)_r <= thr_pass) and a dual point y (fail if
     min_m (y^T G)_m > thr_fail), and those values are the certificates, so the solver's own
-    accuracy only decides how many LPs are settled, never how.  Measured on 283 cup LPs that
-    the cheaper certificates left open: 15 iterations settle 96% in float32 (all in float64).
+    accuracy only decides how many LPs are settled, never how.  Measured on the 29 cup LPs
+    (L 8, mu 0.2 and 0.8, the candidates of tests/test_staged.py) that no column, segment, row
+    or two-row mix settles: 15 iterations settle 97% in float32 with ``LP_CENTRING`` 0.3, 83%
+    with 0.1.
 
     Args:
       G: (P, M, R) values a_r . w_m + e_r (padded rows PAD), thr_pass, thr_fail: (P,).
@@ -376,7 +382,7 @@ def lp_interior_point(G, thr_pass, thr_fail, iterations: int = LP_ITERATIONS, va
     y = jnp.full((P, R), 1.0 / R, dt)
     lam = jnp.ones((P, M), dt)
     nu = jnp.zeros((P,), dt)
-    sigma = 0.1
+    sigma = LP_CENTRING
     eye = jnp.eye(M, dtype=dt)
     ones_m1 = jnp.ones((P, M, 1), dt)
     last = jnp.concatenate([jnp.ones((P, 1, M), dt), jnp.zeros((P, 1, 2), dt)], axis=2)   # (P, 1, M+2)
