@@ -508,8 +508,8 @@ def lp_value(G: np.ndarray) -> float:
     hi = np.zeros(R + 1)
     lo[R] = hi[R] = 1.0
     # scipy's milp with no integer variables is HiGHS's LP solver, with less input handling
-    # than linprog's (1.8 vs 2.5 ms per cup zone LP, the same optimal values); without
-    # presolve: 2.6 -> 1.8 ms per solve with linprog on these small dense LPs (same decisions)
+    # than linprog's (1.8 vs 2.5 ms per cup zone LP, the same optimal values); presolve is off
+    # because it costs more than it saves on these small dense LPs (same decisions)
     res = milp(c, constraints=LinearConstraint(A, lo, hi), bounds=Bounds(0.0, np.inf),
                options={"presolve": False})
     if res.status != 0 or res.x is None:
