@@ -41,7 +41,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import icr_jax as icr  # noqa: E402  (mesh loading and the wrench table only)
+import icr_jax as icr  # noqa: E402  (mesh loading and the wrench table; hull_alone(bare=True) only)
 
 __all__ = ["Baseline", "BaselineResult", "hull_alone", "QHULL_OPTIONS"]
 
@@ -68,14 +68,28 @@ def qhull(points: np.ndarray):
     return None
 
 
-def hull_alone(W: np.ndarray, grasps: np.ndarray, threads: int | None = None) -> float:
-    """Wall seconds for Qhull of every grasp (the same option fallback) in a thread pool."""
+def hull_alone(W: np.ndarray, grasps: np.ndarray, threads: int | None = None, bare: bool = False) -> float:
+    """Wall seconds for Qhull of every grasp (the same option fallback) in a thread pool.
+
+    ``bare``: icr_jax's own call (``icr_jax.gws.qhull_facets``: the same Qhull run without the
+    volume and area ConvexHull adds) instead of ConvexHull, for comparison.
+    """
     from concurrent.futures import ThreadPoolExecutor
     threads = threads or len(os.sched_getaffinity(0))
     M, K = W.shape[1], W.shape[2]
 
+    def bare_qhull(points):
+        for opts in QHULL_OPTIONS:
+            try:
+                return icr.gws.qhull_facets(points, opts)
+            except (QhullError, ValueError):
+                continue
+        return None
+
+    hull = bare_qhull if bare else qhull
+
     def one(g):
-        return qhull(W[g].reshape(len(g) * M, K))
+        return hull(W[g].reshape(len(g) * M, K))
 
     t0 = time.perf_counter()
     with ThreadPoolExecutor(threads) as pool:

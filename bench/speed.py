@@ -13,7 +13,9 @@ medians over the repeats:
   ``inner="zone"``: one numpy product per zone) on the same grasps; the LP baseline on a few of
   them; "hull alone": scipy Qhull of the same grasps in a thread pool on all cores.  Ratios:
   baseline_primitive / ours_primitive (target >= 5), ours_primitive / hull_alone (<= 1.3),
-  ours_lp / ours_primitive (<= 3).  Regions of ours and the baseline are compared grasp by grasp.
+  ours_lp / ours_primitive (<= 3).  "Hull alone" is scipy's ConvexHull; the same Qhull run
+  without the volume and area ConvexHull adds (icr_jax's own call) is timed too, and ours over
+  it reported beside (no target).  Regions of ours and the baseline are compared grasp by grasp.
 * scaling of the per-grasp time (ours primitive vs baseline primitive) with S (the cup
   subdivided 1..4 times with trimesh.remesh.subdivide, icospheres; each in a subprocess so that
   its peak RSS is its own), N (fingers), L (cone edges) and the batch size.
@@ -189,7 +191,7 @@ def section_main(p, log):
     bl = Baseline(obj, c, TWS, "primitive", "loop")
     bz = Baseline(obj, c, TWS, "primitive", "zone")
     rec = {k: [] for k in ("ours_primitive", "ours_primitive_lpset", "ours_lp", "baseline_loop",
-                           "baseline_zone", "hull_alone")}
+                           "baseline_zone", "hull_alone", "hull_alone_bare")}
     parts_p, parts_l, each_loop, each_zone = [], [], [], []
     res_loop = res_zone = None
     for rep in range(p["reps"]):
@@ -203,6 +205,7 @@ def section_main(p, log):
         rec["baseline_zone"].append(w / len(grasps))
         each_zone.extend(x.timing_s["total"] for x in res_zone)
         rec["hull_alone"].append(hull_alone(W, grasps) / len(grasps))
+        rec["hull_alone_bare"].append(hull_alone(W, grasps, bare=True) / len(grasps))
         r = ours(obj, lp_g, c, "lp")
         rec["ours_lp"].append(r.timing_s["total"] / len(lp_g))
         parts_l.append(per_grasp_timing(r, len(lp_g)))
@@ -210,7 +213,7 @@ def section_main(p, log):
         rec["ours_primitive_lpset"].append(r.timing_s["total"] / len(lp_g))
         log(f"  rep {rep}: ours prim {rec['ours_primitive'][-1] * 1e3:.2f} ms, baseline loop "
             f"{rec['baseline_loop'][-1] * 1e3:.2f} ms, zone {rec['baseline_zone'][-1] * 1e3:.2f} ms, hull alone "
-            f"{rec['hull_alone'][-1] * 1e3:.2f} ms, ours LP {rec['ours_lp'][-1] * 1e3:.1f} ms per grasp")
+            f"{rec['hull_alone'][-1] * 1e3:.2f} ms (bare {rec['hull_alone_bare'][-1] * 1e3:.2f}), ours LP {rec['ours_lp'][-1] * 1e3:.1f} ms per grasp")
     # LP baseline (slow: thousands of linprog calls per grasp): a few grasps, once
     blp = Baseline(obj, c, TWS, "lp")
     res_lp, w_lp = blp.run_many(lp_g[:p["lp_base_count"]])
@@ -220,6 +223,8 @@ def section_main(p, log):
         "baseline_primitive_over_ours_primitive": m["baseline_loop"] / m["ours_primitive"],
         "baseline_zone_over_ours_primitive": m["baseline_zone"] / m["ours_primitive"],
         "ours_primitive_over_hull_alone": m["ours_primitive"] / m["hull_alone"],
+        # against the Qhull call icr_jax itself makes (no volume / area): no target, for scale
+        "ours_primitive_over_bare_qhull_alone": m["ours_primitive"] / m["hull_alone_bare"],
         "ours_lp_over_ours_primitive": m["ours_lp"] / m["ours_primitive_lpset"],
         "baseline_lp_over_ours_lp": (w_lp / len(res_lp)) / m["ours_lp"] if res_lp else float("nan"),
     }
@@ -376,7 +381,8 @@ def print_tables(res):
             ("baseline primitive (Alg.3, loop)", md["baseline_loop"]),
             ("baseline primitive (numpy per zone)", md["baseline_zone"]),
             (f"baseline LP (Alg.2, {m['lp_baseline_count']} grasps)", m["baseline_lp_s_per_grasp"]),
-            ("scipy Qhull alone (thread pool)", md["hull_alone"])]
+            ("scipy Qhull alone (thread pool)", md["hull_alone"]),
+            ("  the same, bare (no volume/area)", md["hull_alone_bare"])]
     for name, v in rows:
         print(f"{name:36s} {fmt_ms(v):>9s} {1.0 / v:9.1f}")
     w = m["warmup"]

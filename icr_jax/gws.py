@@ -1,9 +1,14 @@
 """Stage 3a: the grasp wrench space (host).  Qhull of a grasp's primitive wrenches.
 
-Qhull runs through ``scipy.spatial.ConvexHull`` with the reference library's options
-(``"Q0"``: no pre-merging; scipy always adds ``"Qt"``, simplicial facets).  ``Q0`` raises
-precision errors on some real grasps; then the hull is retried with scipy's default
-merging, then joggled (``"QJ"``), and the options used are recorded (DESIGN.md 5).
+Qhull runs through scipy with the reference library's options (``"Q0"``: no pre-merging;
+``"Qt"``, simplicial facets, is always added).  ``Q0`` raises precision errors on some real
+grasps; then the hull is retried with scipy's default merging, then joggled (``"QJ"``), and
+the options used are recorded (DESIGN.md 5).
+
+``qhull_facets`` is the Qhull run of ``scipy.spatial.ConvexHull`` without the volume and area
+that ConvexHull always adds (a facet-area pass that holds the GIL: on 252 cup grasps, 1.73 ->
+1.52 ms per hull on one thread, 1.13 -> 0.80 ms on two); it uses scipy's own wrapper class
+and falls back to ``ConvexHull`` where that is not available.
 """
 from __future__ import annotations
 
@@ -14,7 +19,13 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .errors import HullError
 
-__all__ = ["GraspWrenchSpace", "grasp_wrench_space", "separated_from_origin", "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
+try:  # the class ConvexHull runs Qhull with (private: its absence falls back to ConvexHull)
+    from scipy.spatial._qhull import _Qhull
+except ImportError:  # pragma: no cover - a scipy without it
+    _Qhull = None
+
+__all__ = ["GraspWrenchSpace", "grasp_wrench_space", "qhull_facets", "separated_from_origin",
+           "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
 
 FORCE_CLOSURE_EPS = 1e-10
 # (label, options passed to scipy); scipy adds "Qt" to each.
@@ -53,6 +64,37 @@ class GraspWrenchSpace(NamedTuple):
         return int(self.A.shape[0])
 
 
+def qhull_facets(points: np.ndarray, options: Optional[str]) -> tuple:
+    """Triangulated hull facets of ``points`` (P, K) float64 by Qhull.
+
+    The same Qhull run, options and outputs as ``scipy.spatial.ConvexHull(points,
+    qhull_options=options)`` (``None``: scipy's default, "Qx" for K >= 5; "Qt" always added),
+    without its volume and area.
+    Returns:
+      simplices: (H, K) point ids of each facet; equations: (H, K+1) outward unit normal and
+      offset (n . w + d <= 0 inside), as ConvexHull's.
+    Raises:
+      QhullError or ValueError, as ConvexHull.
+    """
+    global _Qhull
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if _Qhull is not None:
+        opts = (b"Qx" if pts.shape[1] >= 5 else b"") if options is None else options.encode()
+        try:
+            q = _Qhull(b"i", pts, opts, required_options=b"Qt")
+        except TypeError:  # pragma: no cover - another signature: use the public class from now on
+            _Qhull = None
+        else:
+            try:
+                q.triangulate()
+                out = q.get_simplex_facet_array()   # simplices, neighbours, equations, ...
+            finally:
+                q.close()
+            return out[0], out[2]
+    hull = ConvexHull(pts, qhull_options=options)
+    return hull.simplices, hull.equations
+
+
 def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] = None) -> GraspWrenchSpace:
     """Convex hull of a grasp's wrenches.
 
@@ -88,16 +130,18 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
     errors = []
     for label, opts in attempts or QHULL_ATTEMPTS:
         try:
-            hull = ConvexHull(pts, qhull_options=opts)
+            simplices, eq = qhull_facets(pts, opts)
         except (QhullError, ValueError) as exc:
             errors.append(f"{label}: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}")
             continue
-        eq = hull.equations
         A = -eq[:, :K]
         b = -eq[:, K]
+        simplices = np.asarray(simplices, dtype=np.int64)
+        # the hull vertices, sorted: the points some facet holds (a count, not ConvexHull's
+        # np.unique, which sorts every facet's ids: 112 of 137 us here)
+        vertices = np.flatnonzero(np.bincount(simplices.ravel(), minlength=len(pts)))
         return GraspWrenchSpace(wrenches=pts, A=np.ascontiguousarray(A), b=np.ascontiguousarray(b),
-                                simplices=np.asarray(hull.simplices, dtype=np.int64),
-                                vertices=np.sort(np.asarray(hull.vertices, dtype=np.int64)),
+                                simplices=simplices, vertices=vertices,
                                 insphere_radius=float(b.min()), qhull_options=label, num_columns=M)
     raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))
 

@@ -164,6 +164,42 @@ def test_gws_facets_and_incidence():
     assert gws.insphere_radius == pytest.approx(gws.b.min())
 
 
+def test_bare_qhull_is_convexhull_without_volume(monkeypatch):
+    """gws.qhull_facets gives ConvexHull's facets exactly, for every option set the GWS tries
+    (and through ConvexHull itself when scipy's wrapper class is not there)."""
+    from scipy.spatial import ConvexHull, QhullError
+    from icr_jax import gws as gmod
+
+    obj = icr_obj("cup")
+    c = icr.Frictional(0.2, 8, centre_wrench=True)
+    W = icr.primitive_wrenches(obj, c)
+    # force-closure grasps, and plain random ones (at mu 0.2 most of those fail Q0)
+    raw = np.random.default_rng(0).choice(obj.num_points, (12, 4))
+    grasps = np.concatenate([icr.random_grasps(obj, c, 4, 12, seed=3), raw])
+    seen = set()
+    for bare in (True, False):
+        if not bare:
+            monkeypatch.setattr(gmod, "_Qhull", None)
+        for g in grasps:
+            pts = np.asarray(W[g], np.float64).reshape(-1, 6)
+            for opts in ("Q0", None, "QJ"):
+                try:
+                    ref = ConvexHull(pts, qhull_options=opts)
+                except QhullError:
+                    with pytest.raises(QhullError):
+                        gmod.qhull_facets(pts, opts)
+                    seen.add(("fail", opts))
+                    continue
+                simp, eq = gmod.qhull_facets(pts, opts)
+                np.testing.assert_array_equal(simp, ref.simplices)
+                np.testing.assert_array_equal(eq, ref.equations)
+                seen.add(("ok", opts))
+            h = icr.grasp_wrench_space(W[g])
+            np.testing.assert_array_equal(h.vertices, np.unique(h.simplices))
+    # the grasps exercise every option set, and Q0's failure (the fallbacks' reason to exist)
+    assert {("ok", "Q0"), ("ok", None), ("ok", "QJ"), ("fail", "Q0")} <= seen
+
+
 def test_zones_contain_their_vertex_and_pad_harmlessly():
     obj = icr_obj("cup")
     c = icr.Frictional(0.5, 8)
