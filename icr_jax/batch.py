@@ -404,7 +404,7 @@ def plan_capacities(groups: dict, is_compiled=lambda z, r: False, compile_s: flo
 def _pmapped_grow(test, lanes, queue_capacity, chunk):
     """grow_many mapped over devices: W and nbr replicated, the problem arrays split."""
     f = partial(_growth._grow_many, test=test, lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
-    return jax.pmap(f, in_axes=(None, None, 0, ZoneTable(0, None, None), None, 0, 0, None))
+    return jax.pmap(f, in_axes=(None, None, 0, ZoneTable(0, 0, None, None), None, 0, 0, None))
 
 
 class _Runner:
@@ -457,7 +457,7 @@ class _Runner:
         def split(a):
             return a.reshape((D, a.shape[0] // D) + a.shape[1:])
         g = _pmapped_grow(self.test, self.lanes, self.Q, self.chunk)(
-            self.Wd, self.nbd, split(seeds), table._replace(facets=split(table.facets)), None,
+            self.Wd, self.nbd, split(seeds), table._replace(facets=split(table.facets), base=split(table.base)), None,
             split(overrides), split(band), jnp.asarray(optimistic, bool))
         return _growth.Growth(*(x.reshape((-1,) + x.shape[2:]) for x in g[:3]), g.steps.max())
 

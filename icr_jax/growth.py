@@ -146,7 +146,8 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
         # at once, so idle lanes cost no stage-3 work)
         g = jnp.minimum(f, F - 1)
         if isinstance(AT, ZoneTable):
-            ids = AT.facets[g]                                       # (Z, R)
+            ids = AT.facets[g]                                       # (Z, R), the grasp's own ids
+            ids = jnp.where(ids >= 0, ids + AT.base[g], AT.normals.shape[0] - 1)   # -1: the padding row
             a, ee = jnp.swapaxes(AT.normals[ids], 1, 2), AT.offsets[ids]
         else:
             a, ee = AT[g], e[g]

@@ -31,7 +31,7 @@ class SearchZones(NamedTuple):
     ``gather``), so preparing a grasp does not fill (N, Z, R, K) arrays it may never need.
 
     Attributes:
-      facets: (N, Z, R) facet ids into the GWS (-1 where padded).
+      facets: (N, Z, R) int32 facet ids into the GWS (-1 where padded).
       count: (N,) number of real zones per finger.
       normals: (H, K) the GWS facets' inward unit normals.
       offsets: (H,) their eps (TWS offsets).
@@ -103,15 +103,20 @@ class ZoneTable(NamedTuple):
     gathers a lane's zones from when the lane takes a problem).
 
     Sending ids and the facets once is 3x less data than the padded (F, Z, R, K) zones, and
-    the host-to-device copy of a sub-batch's zones was a large part of its time.
+    the host-to-device copy of a sub-batch's zones was a large part of its time.  The ids are
+    each grasp's own (as in its SearchZones), offset by ``base`` on the device when a lane takes
+    the problem, so packing them is a copy, not a remap (64 cup grasps: 5.0-6.8 -> 2.6-3.7 ms;
+    it runs while the device waits).
 
     Attributes:
-      facets: (F, Z, R) int32 row ids into ``normals``/``offsets``; padded rows point at the
-        last row (A = 0, e = PAD).
-      normals: (H, K) facet normals, offsets: (H,) their eps; H = table_rows(F, Z, R, K).
+      facets: (F, Z, R) int32 facet ids into the problem's own grasp's facets, -1 where padded.
+      base: (F,) int32 row of that grasp's first facet in ``normals``/``offsets``.
+      normals: (H, K) facet normals, offsets: (H,) their eps; H = table_rows(F, Z, R, K); the
+        last row is the padding row (A = 0, e = PAD).
     """
 
     facets: np.ndarray
+    base: np.ndarray
     normals: np.ndarray
     offsets: np.ndarray
 
@@ -132,7 +137,8 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype) -> ZoneTable:
     K = zone_list[0].normals.shape[1] if zone_list else 1
     H = table_rows(F, Z, R, K)
     pad = H - 1
-    facets = np.full((F, Z, R), pad, np.int32)
+    facets = np.full((F, Z, R), -1, np.int32)
+    base = np.zeros(F, np.int32)
     normals = np.zeros((H, K), dtype)
     offsets = np.full(H, PAD, dtype)
     f0 = h0 = 0
@@ -145,10 +151,11 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype) -> ZoneTable:
             raise ValueError(f"zone_table: zones do not fit {F} problems of capacity ({Z}, {R})")
         normals[h0:h0 + h] = z.normals
         offsets[h0:h0 + h] = z.offsets
-        facets[f0:f0 + n, :zc, :rc] = np.where(z.facets >= 0, z.facets + h0, pad)
+        facets[f0:f0 + n, :zc, :rc] = z.facets
+        base[f0:f0 + n] = h0
         f0 += n
         h0 += h
-    return ZoneTable(facets, normals, offsets)
+    return ZoneTable(facets, base, normals, offsets)
 
 
 def bucket(n: int, base: int = 32) -> int:
@@ -254,7 +261,7 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
         Z, R = capacity
         if zmax > Z or rmax > R:
             raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
-    facets = np.full((n_fingers, Z, R), -1, dtype=np.int64)
+    facets = np.full((n_fingers, Z, R), -1, dtype=np.int32)
     facets.reshape(-1)[(fn * Z + zn) * R + slot] = fid   # flat: 1.5x faster than a 3-index scatter
     return SearchZones(facets=facets, count=count.astype(np.int64), normals=gws.A, offsets=np.asarray(eps, np.float64))
 
