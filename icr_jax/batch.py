@@ -19,7 +19,8 @@ import numpy as np
 
 from . import growth as _growth
 from .contact import ContactModel
-from .errors import ICRError, InvalidGraspError, InvalidMeshError, InvalidOptionError
+from .errors import HullError, ICRError, InvalidGraspError, InvalidMeshError, InvalidOptionError
+from .gws import grasp_wrench_space
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
                   default_tws, device_tables, finish_problems, float_dtype, prepare_grasp, raise_for,
                   resolve_on_host)
@@ -193,23 +194,43 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     hulls = _check_hulls(obj, hulls, W64, g, ok)
     valid = [False] * len(g) if ok is None else ok.tolist()
 
-    def one(args):
+    def qhull_of(args):
+        # the pool's part: the row's ids and its hull (Qhull releases the GIL)
         row, hull, known = args
+        t0 = time.perf_counter()
         try:
             ids = _row_ids(obj, row, known)
         except InvalidGraspError as exc:
-            return PreparedGrasp(np.asarray(row).astype(np.int64, copy=False) if np.asarray(row).dtype.kind in "iu"
-                                 else np.zeros(len(row), np.int64), Status.INVALID_GRASP, str(exc),
+            return row, exc, 0.0
+        if hull is None:
+            try:
+                hull = grasp_wrench_space(W64[ids])
+            except HullError as exc:
+                return ids, exc, time.perf_counter() - t0
+        return ids, hull, time.perf_counter() - t0
+
+    def finish(ids, hull, seconds):
+        # eps and zones: short numpy steps that hold the GIL, done by the calling thread while
+        # the pool runs Qhull on the next grasps (on 256 cup grasps, 2 threads: 1.26-1.29
+        # against 1.39 ms per grasp with the whole preparation in the pool)
+        if isinstance(hull, InvalidGraspError):
+            row = np.asarray(ids)
+            return PreparedGrasp(row.astype(np.int64, copy=False) if row.dtype.kind in "iu"
+                                 else np.zeros(len(row), np.int64), Status.INVALID_GRASP, str(hull),
                                  None, None, None, np.nan, 0.0)
-        return prepare_grasp(W64, ids, tws, gws=hull)
+        if isinstance(hull, HullError):
+            return PreparedGrasp(ids, Status.HULL_FAILED, str(hull), None, None, None, np.nan, seconds)
+        p = prepare_grasp(W64, ids, tws, gws=hull)
+        return p._replace(seconds=p.seconds + seconds)
 
     threads = _threads(threads)
     if all(h is not None for h in hulls):
         threads = 1  # no Qhull left to run: the rest is short numpy work that threads only slow down
     if threads == 1 or len(g) < 4:
-        return [one(a) for a in zip(g, hulls, valid)]
+        return [finish(*qhull_of(a)) for a in zip(g, hulls, valid)]
     with ThreadPoolExecutor(threads) as pool:
-        return list(pool.map(one, zip(g, hulls, valid), chunksize=max(1, len(g) // (4 * threads))))
+        return [finish(*r) for r in pool.map(qhull_of, zip(g, hulls, valid),
+                                             chunksize=max(1, len(g) // (4 * threads)))]
 
 
 def _threads(threads) -> int:
