@@ -19,8 +19,10 @@ sub-batch totals) / grasps (reported with and without the kernel compile time of
 shapes).  Max time per grasp = the max over sub-batches (that compiled nothing) of (the
 sub-batch total + its share of the zones) / its size: a per-sub-batch average, not a single
 grasp's time.  A warm-up (16 grasps of the first mu of each L, both tests: the kernels depend
-on L, not on mu) runs before the cells of each variant; its time is reported apart and
-included in the variant's wall time, as are grasp generation and everything else.
+on L, not on mu) compiles the kernels; each L's runs in a background thread while the grasps of
+the next L are drawn, and the cells start when all are done.  Its time after the generation
+is reported apart ("warm-up"), and it is in the variant's wall time, as are grasp generation
+(which the overlapping compiles slow down) and everything else.
 
 Run:  python bench/table1.py            (1000 grasps per cell, both variants)
       python bench/table1.py --quick    (50 grasps per cell)
@@ -160,35 +162,45 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
     t_var = time.perf_counter()
     cells = out["cells"]
     t0 = time.perf_counter()
-    grasps, hulls = {}, {}
-    for L in LS:
-        for mu in MUS:
-            c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-            # the hulls random_grasps computed to check force closure serve both tests
-            grasps[(L, mu)], hulls[(L, mu)] = icr.random_grasps(obj, c, n_fingers=4, count=count, seed=SEED,
-                                                                 return_hulls=True)
-    t_grasps = time.perf_counter() - t0
-    # one zone capacity per L (the largest any of its grasps needs), so every cell of that L
-    # runs on one compiled kernel per test instead of one per capacity bucket
-    rows = {L: max(rows_needed(h) for mu in MUS for h in hulls[(L, mu)]) for L in LS}
-    log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
-    # warm-up: compile the kernels of the common shapes (reported apart, counted in the wall time);
-    # the kernels depend on L (columns, zone capacity), not on mu, so the first mu of each L does it
-    t0 = time.perf_counter()
-    warm_compile = 0.0
-    for L in LS:
-        for mu in MUS[:1]:
-            c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-            for test in tests:
-                k = min(16, count)
-                r = icr.compute_icr_batch(obj, grasps[(L, mu)][:k], contact=c, tws=tws, test=test,
-                                          hulls=hulls[(L, mu)][:k], min_zone_rows=rows[L])
-                warm_compile += r.timing_s["compile"]
-                if r.timing_s["compile"]:
-                    log(f"    warm-up L {L} mu {mu} {test}: {r.timing_s['total']:.2f} s "
-                        f"(compile {r.timing_s['compile']:.2f} s)")
-    t_warm = time.perf_counter() - t0
-    log(f"  warm-up {t_warm:.1f} s (compile {warm_compile:.1f} s)")
+    grasps, hulls, rows = {}, {}, {}
+    warm_compile = []
+
+    def warm_up(L):
+        # compile the kernels of L's shape (both tests): they depend on L (columns, zone
+        # capacity), not on mu, so 16 grasps of the first mu do it
+        c = icr.Frictional(mu=MUS[0], edges=L, centre_wrench=centre)
+        for test in tests:
+            k = min(16, count)
+            r = icr.compute_icr_batch(obj, grasps[(L, MUS[0])][:k], contact=c, tws=tws, test=test,
+                                      hulls=hulls[(L, MUS[0])][:k], min_zone_rows=rows[L])
+            warm_compile.append(r.timing_s["compile"])
+            if r.timing_s["compile"]:
+                log(f"    warm-up L {L} {test}: {r.timing_s['total']:.2f} s (compile {r.timing_s['compile']:.2f} s)")
+
+    # the warm-up of each L runs in a background thread while the grasps of the next L are
+    # drawn (Qhull threads), so that the compiles (one core each) overlap the generation
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(1) as bg:
+        warm = []
+        for L in LS:
+            for mu in MUS:
+                c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
+                # the hulls random_grasps computed to check force closure serve both tests
+                grasps[(L, mu)], hulls[(L, mu)] = icr.random_grasps(obj, c, n_fingers=4, count=count, seed=SEED,
+                                                                     return_hulls=True)
+            # one zone capacity per L (the largest any of its grasps needs), so every cell of that
+            # L runs on one compiled kernel per test instead of one per capacity bucket
+            rows[L] = max(rows_needed(h) for mu in MUS for h in hulls[(L, mu)])
+            warm.append(bg.submit(warm_up, L))
+        t_grasps = time.perf_counter() - t0
+        log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
+        t1 = time.perf_counter()
+        for f in warm:          # the cells start once every kernel is ready (clean cell timings)
+            f.result()
+    t_warm = time.perf_counter() - t1
+    warm_compile = sum(warm_compile)
+    log(f"  warm-up {t_warm:.1f} s after the generation (compile {warm_compile:.1f} s in all, "
+        f"each from the end of its L's generation on)")
     out.update(centre_column=centre, count=count, grasp_generation_s=t_grasps, warmup_s=t_warm,
                warmup_compile_s=warm_compile, zone_rows={str(L): r for L, r in rows.items()})
     for L in LS:
@@ -253,8 +265,9 @@ def markdown(res):
         s, n = var.get("match", (math.nan, 0))
         lines += [f"## Centre column {name}", "",
                   f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
-                  f"(grasp generation {var['grasp_generation_s']:.1f} s, warm-up {var['warmup_s']:.1f} s of which "
-                  f"compile {var['warmup_compile_s']:.1f} s, cells {var.get('cells_s', math.nan):.1f} s)"
+                  f"(grasp generation {var['grasp_generation_s']:.1f} s, warm-up {var['warmup_s']:.1f} s after it "
+                  f"(kernel compiles {var['warmup_compile_s']:.1f} s in all, from the end of each L's generation on), "
+                  f"cells {var.get('cells_s', math.nan):.1f} s)"
                   f"{'' if 'wall_s' in var else ' (unfinished)'}. "
                   f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
                   "",
