@@ -20,9 +20,11 @@ shapes).  Max time per grasp = the max over sub-batches (that compiled nothing) 
 sub-batch total + its share of the zones) / its size: a per-sub-batch average, not a single
 grasp's time.  A warm-up (16 grasps of the first mu of each L, both tests: the kernels depend
 on L, not on mu) compiles the kernels; each L's runs in a background thread while the grasps of
-the next L are drawn, and the cells start when all are done.  Its time after the generation
-is reported apart ("warm-up"), and it is in the variant's wall time, as are grasp generation
-(which the overlapping compiles slow down) and everything else.
+the next L are drawn, and the cells of an L start when its kernels are ready (cells that ran
+while a later L's warm-up was still going are marked ``beside_warm_up``: in a cold run their
+times include that contention).  The time spent waiting for warm-ups is reported apart
+("warm-up"); it, the generation (which the overlapping compiles slow down) and everything else
+are in the variant's wall time.
 
 Run:  python bench/table1.py            (1000 grasps per cell, both variants)
       python bench/table1.py --quick    (50 grasps per cell)
@@ -178,10 +180,12 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
                 log(f"    warm-up L {L} {test}: {r.timing_s['total']:.2f} s (compile {r.timing_s['compile']:.2f} s)")
 
     # the warm-up of each L runs in a background thread while the grasps of the next L are
-    # drawn (Qhull threads), so that the compiles (one core each) overlap the generation
+    # drawn (Qhull threads), so that the compiles (one core each) overlap the generation; the
+    # cells of an L start once its kernels are ready (a later L's warm-up may still be running
+    # then: such cells are marked, their times include that contention)
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(1) as bg:
-        warm = []
+        warm = {}
         for L in LS:
             for mu in MUS:
                 c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
@@ -191,35 +195,37 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
             # one zone capacity per L (the largest any of its grasps needs), so every cell of that
             # L runs on one compiled kernel per test instead of one per capacity bucket
             rows[L] = max(rows_needed(h) for mu in MUS for h in hulls[(L, mu)])
-            warm.append(bg.submit(warm_up, L))
+            warm[L] = bg.submit(warm_up, L)
         t_grasps = time.perf_counter() - t0
         log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
-        t1 = time.perf_counter()
-        for f in warm:          # the cells start once every kernel is ready (clean cell timings)
-            f.result()
-    t_warm = time.perf_counter() - t1
-    warm_compile = sum(warm_compile)
-    log(f"  warm-up {t_warm:.1f} s after the generation (compile {warm_compile:.1f} s in all, "
-        f"each from the end of its L's generation on)")
-    out.update(centre_column=centre, count=count, grasp_generation_s=t_grasps, warmup_s=t_warm,
-               warmup_compile_s=warm_compile, zone_rows={str(L): r for L, r in rows.items()})
-    for L in LS:
-        for mu in MUS:
-            c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-            cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist()}
-            # eps and search zones once for both tests (compute_icr_batch(prepared=...))
-            t0 = time.perf_counter()
-            preps = prepare_batch(obj, grasps[(L, mu)], c, tws, hulls=hulls[(L, mu)])
-            cell["zones_s"] = prep_s = time.perf_counter() - t0
-            for test in tests:
-                cell[test] = run_cell(obj, grasps[(L, mu)], preps, prep_s, c, tws, test, sub, rows[L])
-            cells[f"L{L}_mu{mu}"] = cell
-            msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
-                             f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
-                             f"{cell[t]['max_sub_batch_s_per_grasp'] * 1e3:.1f}" for t in tests)
-            log(f"  L {L:2d} mu {mu}: {msg}")
-            out["wall_s_so_far"] = time.perf_counter() - t_var
-            save()
+        out.update(centre_column=centre, count=count, grasp_generation_s=t_grasps,
+                   zone_rows={str(L): r for L, r in rows.items()})
+        t_warm = 0.0
+        for L in LS:
+            t1 = time.perf_counter()
+            warm[L].result()
+            t_warm += time.perf_counter() - t1
+            for mu in MUS:
+                c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
+                cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist(),
+                        "beside_warm_up": not all(f.done() for f in warm.values())}
+                # eps and search zones once for both tests (compute_icr_batch(prepared=...))
+                t0 = time.perf_counter()
+                preps = prepare_batch(obj, grasps[(L, mu)], c, tws, hulls=hulls[(L, mu)])
+                cell["zones_s"] = prep_s = time.perf_counter() - t0
+                for test in tests:
+                    cell[test] = run_cell(obj, grasps[(L, mu)], preps, prep_s, c, tws, test, sub, rows[L])
+                cells[f"L{L}_mu{mu}"] = cell
+                msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
+                                 f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
+                                 f"{cell[t]['max_sub_batch_s_per_grasp'] * 1e3:.1f}" for t in tests)
+                log(f"  L {L:2d} mu {mu}: {msg}{' (beside a warm-up)' if cell['beside_warm_up'] else ''}")
+                out["warmup_s"] = t_warm
+                out["warmup_compile_s"] = sum(warm_compile)
+                out["wall_s_so_far"] = time.perf_counter() - t_var
+                save()
+    log(f"  waited {t_warm:.1f} s for warm-ups (compile {sum(warm_compile):.1f} s in all, each from the end of "
+        f"its L's generation on)")
     out["wall_s"] = time.perf_counter() - t_var
     out["cells_s"] = out["wall_s"] - t_grasps - t_warm
     return out
@@ -265,11 +271,14 @@ def markdown(res):
         s, n = var.get("match", (math.nan, 0))
         lines += [f"## Centre column {name}", "",
                   f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
-                  f"(grasp generation {var['grasp_generation_s']:.1f} s, warm-up {var['warmup_s']:.1f} s after it "
+                  f"(grasp generation {var['grasp_generation_s']:.1f} s, waiting for warm-ups {var['warmup_s']:.1f} s "
                   f"(kernel compiles {var['warmup_compile_s']:.1f} s in all, from the end of each L's generation on), "
                   f"cells {var.get('cells_s', math.nan):.1f} s)"
                   f"{'' if 'wall_s' in var else ' (unfinished)'}. "
-                  f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
+                  + (f"Cells that ran beside a later L's warm-up (their times include that contention): "
+                     f"{', '.join(k for k, c in var['cells'].items() if c.get('beside_warm_up'))}. "
+                     if any(c.get('beside_warm_up') for c in var['cells'].values()) else "")
+                  + f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
                   "",
                   "| L | μ | ICR LP | paper | ICR PW | paper | t LP (s) | paper | t PW (s) | paper | max t LP | paper "
                   "| max t PW | paper |",
