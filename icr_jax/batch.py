@@ -22,7 +22,7 @@ from .contact import ContactModel
 from .errors import HullError, ICRError, InvalidGraspError, InvalidMeshError, InvalidOptionError
 from .gws import grasp_wrench_space
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
-                  default_tws, device_tables, finish_problems, float_dtype, prepare_grasp, raise_for,
+                  default_tws, device_tables, finish_problems, float_dtype, hull_failed, prepare_grasp, raise_for,
                   resolve_on_host)
 from .mesh import GraspObject
 from .result import Status
@@ -219,7 +219,7 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
                                  else np.zeros(len(row), np.int64), Status.INVALID_GRASP, str(hull),
                                  None, None, None, np.nan, 0.0)
         if isinstance(hull, HullError):
-            return PreparedGrasp(ids, Status.HULL_FAILED, str(hull), None, None, None, np.nan, seconds)
+            return hull_failed(ids, hull, seconds)
         p = prepare_grasp(W64, ids, tws, gws=hull)
         return p._replace(seconds=p.seconds + seconds)
 

@@ -104,6 +104,11 @@ class PreparedGrasp(NamedTuple):
     seconds: float
 
 
+def hull_failed(grasp: np.ndarray, exc: HullError, seconds: float) -> PreparedGrasp:
+    """The PreparedGrasp of a grasp whose hull Qhull could not build (status HULL_FAILED)."""
+    return PreparedGrasp(grasp, Status.HULL_FAILED, str(exc), None, None, None, math.nan, seconds)
+
+
 def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
                   capacity: Optional[tuple] = None, gws: Optional[GraspWrenchSpace] = None) -> PreparedGrasp:
     """Qhull, eps and search zones of one grasp; never raises for a grasp-specific failure.
@@ -117,8 +122,7 @@ def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
         try:
             gws = grasp_wrench_space(W64[grasp])
         except HullError as exc:
-            return PreparedGrasp(grasp, Status.HULL_FAILED, str(exc), None, None, None, math.nan,
-                                 time.perf_counter() - t0)
+            return hull_failed(grasp, exc, time.perf_counter() - t0)
     if not gws.force_closure:
         msg = (f"grasp {grasp.tolist()} is not force closure: GWS insphere radius "
                f"{gws.insphere_radius:.6g} <= 1e-10")

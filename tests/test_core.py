@@ -355,6 +355,20 @@ def test_batch_equals_single_with_statuses():
         assert b.sizes[3].sum() == 0 and "not force closure" in b.messages[3]
 
 
+def test_batch_reports_hull_failures_with_compute_icr_message():
+    """One-finger grasps span 3 of 6 wrench dimensions: every row is HULL_FAILED (through the
+    thread pool: 8 rows), with the HullError message compute_icr raises."""
+    obj = icr_obj("cup")
+    c = icr.Frictional(0.5, 8)
+    grasps = np.arange(8)[:, None] * 7
+    b = icr.compute_icr_batch(obj, grasps, contact=c, threads=2)
+    assert list(b.status) == [int(icr.Status.HULL_FAILED)] * 8
+    with pytest.raises(icr.HullError) as exc:
+        icr.compute_icr(obj, grasps[3], contact=c)
+    assert b.messages[3] == str(exc.value) and "degenerate" in b.messages[3]
+    assert not b.masks.any() and np.isnan(b.insphere_radius).all()
+
+
 def test_random_grasps_deterministic_and_force_closure():
     obj = icr_obj("sphere")
     c = icr.Frictional(0.5, 6)
