@@ -58,14 +58,19 @@ class BaselineResult(NamedTuple):
     lp_solves: int          # linprog calls
 
 
-def qhull(points: np.ndarray):
-    """scipy ConvexHull with "Q0", falling back to default options, then "QJ"; None if all fail."""
+def first_hull(run, points: np.ndarray):
+    """``run(points, options)`` with "Q0", then default options, then "QJ"; None if all fail."""
     for opts in QHULL_OPTIONS:
         try:
-            return ConvexHull(points, qhull_options=opts)
+            return run(points, opts)
         except (QhullError, ValueError):
             continue
     return None
+
+
+def qhull(points: np.ndarray):
+    """scipy ConvexHull with the reference's option fallback (``first_hull``)."""
+    return first_hull(lambda p, o: ConvexHull(p, qhull_options=o), points)
 
 
 def hull_alone(W: np.ndarray, grasps: np.ndarray, threads: int | None = None, bare: bool = False) -> float:
@@ -78,15 +83,8 @@ def hull_alone(W: np.ndarray, grasps: np.ndarray, threads: int | None = None, ba
     threads = threads or len(os.sched_getaffinity(0))
     M, K = W.shape[1], W.shape[2]
 
-    def bare_qhull(points):
-        for opts in QHULL_OPTIONS:
-            try:
-                return icr.gws.qhull_facets(points, opts)
-            except (QhullError, ValueError):
-                continue
-        return None
-
-    hull = bare_qhull if bare else qhull
+    def hull(points):
+        return first_hull(icr.gws.qhull_facets, points) if bare else qhull(points)
 
     def one(g):
         return hull(W[g].reshape(len(g) * M, K))
