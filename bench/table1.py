@@ -57,6 +57,13 @@ from provenance import library_state, machine_info  # noqa: E402
 
 MUS = (0.2, 0.5, 0.8)
 TARGET_S, TARGET_COUNT = 60.0, 1000   # the issue's bound on a variant's wall time, at 1000 grasps per cell
+
+
+def target_verdict(var):
+    """'met' or 'NOT met' for a finished full-size variant (the issue's bound), else None."""
+    if "wall_s" not in var or var.get("count") != TARGET_COUNT:
+        return None
+    return "met" if var["wall_s"] < TARGET_S else "NOT met"
 LS = (6, 8, 10)
 SEED = 2010
 
@@ -272,8 +279,8 @@ def markdown(res):
         s, n = var.get("match", (math.nan, 0))
         lines += [f"## Centre column {name}", "",
                   f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
-                  + (f"(the issue's target, under {TARGET_S:.0f} s: {'met' if var['wall_s'] < TARGET_S else 'NOT met'}) "
-                     if 'wall_s' in var and var.get('count') == TARGET_COUNT else "")
+                  + (f"(the issue's target, under {TARGET_S:.0f} s: {target_verdict(var)}) "
+                     if target_verdict(var) else "")
                   + f"(grasp generation {var['grasp_generation_s']:.1f} s, waiting for warm-ups {var['warmup_s']:.1f} s "
                   f"(kernel compiles {var['warmup_compile_s']:.1f} s in all, from the end of each L's generation on), "
                   f"cells {var.get('cells_s', math.nan):.1f} s)"
@@ -384,8 +391,7 @@ def main(argv=None):
         res["variants"][name] = var
         run_variant(obj, centre, count, a.sub, tests, log, save, var)
         var["match"] = match_score(var, tests)
-        verdict = (f" (target < {TARGET_S:.0f} s: {'met' if var['wall_s'] < TARGET_S else 'NOT met'})"
-                   if var.get("count") == TARGET_COUNT else "")
+        verdict = f" (target < {TARGET_S:.0f} s: {target_verdict(var)})" if target_verdict(var) else ""
         log(f"variant centre {name}: wall {var['wall_s']:.1f} s{verdict}; mean |rel diff| vs paper {var['match'][0]:.3f}")
         save()
     scores = {k: v["match"][0] for k, v in res["variants"].items()}
