@@ -3,6 +3,10 @@
 Pipeline (one module per stage): mesh -> wrenches -> gws, zones (host, Qhull) ->
 inclusion (jit) -> growth (jit) -> icr (results).  See DESIGN.md and README.md.
 """
+from . import xla_flags as _xla_flags
+
+_xla_flags.request()  # before anything starts JAX
+
 from .batch import BatchResult, compute_icr_batch, random_grasps
 from .cache import enable_compilation_cache
 from .contact import Frictional, Frictionless, SoftFinger
