@@ -28,6 +28,7 @@ from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
+from .xla_flags import native_loops
 from .zones import PAD, ZoneTable, zone_table
 
 __all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
@@ -254,7 +255,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
                       explore: str = "connected", strategy: str = "auto", batch_size: int = 64,
                       threads: Optional[int] = None, chunk: int = 8, lanes: int = 16, throw: bool = False,
                       dtype=None, devices: Optional[int] = None, hulls=None,
-                      min_zone_rows: Optional[int] = None, prepared=None) -> BatchResult:
+                      min_zone_rows: Optional[int] = None, prepared=None, kernel: str = "auto") -> BatchResult:
     """Independent contact regions of many grasps at once.
 
     Args:
@@ -264,8 +265,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         that the per-call (grasps x fingers x vertices) masks stay under 2^26 entries on big meshes.
       threads: host threads for Qhull (default: the CPUs available, at most 8).
       chunk: vertices per finger tested per growth step.
-      lanes: finger problems grown side by side in the kernel (growth.grow_many).  16 (with chunk
-        8): on 128 cup grasps 15-20% less kernel time than 8 lanes, about as fast as 24 or 32.
+      lanes: finger problems grown side by side in the lane kernel (growth.grow_many).  16 (with
+        chunk 8): on 128 cup grasps 15-20% less kernel time than 8 lanes, about as fast as 24 or 32.
       throw: raise the first non-OK grasp's ICRError instead of reporting it.
       dtype: device dtype (float32 default, or float64); the regions are the same either way.
       devices: JAX devices to spread the finger problems over (default: all local devices;
@@ -284,6 +285,13 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         both tests on the same grasps while building their zones once; checked against the
         grasps, the contact model's wrenches and the TWS's eps.  Its time is then not in
         ``timing_s["hull"]``.
+      kernel: the growth kernel of the frontier strategy.  "lanes": ``growth.grow_many`` (every
+        test, every backend).  "native": ``growth.grow_native``, one problem and one vertex at a
+        time with the paper's early exits, for the primitive test on the CPU when XLA compiles
+        its loops natively (``icr_jax.xla_flags``; InvalidOptionError otherwise): 2-3x less CPU
+        time than the lane kernel on the cup, and a fraction of its compile time.  "auto"
+        (default): "native" where it can run, else "lanes".  Both give the same regions
+        (tested); ``chunk`` and ``lanes`` only concern the lane kernel.
     Returns:
       BatchResult; ``regions[i]`` equals ``compute_icr(obj, grasps[i], ...).regions``.
     """
@@ -292,6 +300,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     contact = default_contact() if contact is None else contact
     tws = default_tws() if tws is None else tws
     check_options(contact, tws, test, explore, strategy, obj)
+    if kernel not in KERNELS:
+        raise InvalidOptionError(f"kernel must be one of {KERNELS}, got {kernel!r}")
     for name, v in (("batch_size", batch_size), ("lanes", lanes), ("chunk", chunk),
                     ("min_zone_rows", 1 if min_zone_rows is None else min_zone_rows)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -300,6 +310,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     r_min = -(-int(min_zone_rows) // 32) * 32 if min_zone_rows is not None else 0
     if strategy == "auto":
         strategy = "frontier" if explore == "connected" else "dense"
+    native = _native_kernel(kernel, test, explore, strategy)
     dtype = float_dtype(dtype)
     t0 = time.perf_counter()
     if prepared is not None:
@@ -333,7 +344,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
         raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
     runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices),
-                     (obj.indptr, obj.indices))
+                     (obj.indptr, obj.indices), native)
     # per call the kernel holds (batch_size * N, S) masks and overrides: bound them
     batch_size = max(1, min(int(batch_size), (1 << 26) // (N * (S + 1))))
     F = -(-batch_size * N // runner.devices) * runner.devices
@@ -365,6 +376,26 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
 
 
 _seen_shapes: set = set()
+
+KERNELS = ("auto", "lanes", "native")
+
+
+def _native_kernel(kernel: str, test: str, explore: str, strategy: str) -> bool:
+    """Whether the frontier growth runs on growth.grow_native (see compute_icr_batch's ``kernel``)."""
+    if kernel == "lanes":
+        return False
+    fits = test == "primitive" and explore == "connected" and strategy == "frontier"
+    if kernel == "native":
+        if not fits:
+            raise InvalidOptionError(f"kernel='native' grows connected regions with the primitive test "
+                                     f"(strategy 'frontier'), not test={test!r}, explore={explore!r}, "
+                                     f"strategy={strategy!r}")
+        if not native_loops():
+            raise InvalidOptionError("kernel='native' needs XLA to compile its loops natively on the CPU, "
+                                     "which is set up when icr_jax is imported before JAX starts and "
+                                     "ICR_JAX_NATIVE_LOOPS is not 0 (see icr_jax.xla_flags); use kernel='lanes'")
+        return True
+    return fits and native_loops()
 
 # problems x vertices above which a call's padding problems cost more than their compile saves
 PAD_ENTRIES = 1 << 22
@@ -422,6 +453,14 @@ def plan_capacities(groups: dict, is_compiled=lambda z, r: False, compile_s: flo
 
 
 @lru_cache(maxsize=None)
+def _pmapped_native(queue_capacity):
+    """grow_native mapped over devices (as _pmapped_grow)."""
+    f = partial(_growth._grow_native, queue_capacity=queue_capacity, key_rows=_growth.NATIVE_KEY_ROWS,
+                row_chunk=_growth.NATIVE_ROW_CHUNK)
+    return jax.pmap(f, in_axes=(None, None, 0, ZoneTable(0, 0, None, None), 0, 0, None))
+
+
+@lru_cache(maxsize=None)
 def _pmapped_grow(test, lanes, queue_capacity, chunk):
     """grow_many mapped over devices: W and nbr replicated, the problem arrays split."""
     f = partial(_growth._grow_many, test=test, lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
@@ -431,8 +470,9 @@ def _pmapped_grow(test, lanes, queue_capacity, chunk):
 class _Runner:
     """Runs sub-batches of prepared grasps through the kernels, re-deciding on the host."""
 
-    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, devices, graph):
+    def __init__(self, test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, devices, graph, native=False):
         self.test, self.explore, self.strategy = test, explore, strategy
+        self.native = native                              # growth.grow_native instead of grow_many
         self.frontier = explore == "connected" and strategy == "frontier"   # else decide_all
         self.indptr, self.indices = graph                 # the mesh's CSR neighbour lists
         self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
@@ -443,7 +483,7 @@ class _Runner:
     def _kernel(self, seeds, A, e, overrides, band, optimistic=True):
         """(ok, undecided), each (F, S) numpy, for flattened finger problems."""
         shape = A.facets.shape if isinstance(A, ZoneTable) else A.shape
-        key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk)
+        key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk, self.native)
         t0 = time.perf_counter()
         if self.frontier:
             while True:
@@ -452,7 +492,7 @@ class _Runner:
                     ok, und = np.array(g.member), np.array(g.undecided)
                     break
                 self.Q = min(4 * self.Q, self.S)  # a queue never holds more than S ids
-                key = key[:-3] + (self.Q, self.lanes, self.chunk)
+                key = key[:-4] + (self.Q, self.lanes, self.chunk, self.native)
         else:
             ok, und = _growth.decide_all(self.Wd, jnp.asarray(A, self.dtype), jnp.asarray(e, self.dtype),
                                          jnp.asarray(overrides), jnp.asarray(band, self.dtype),
@@ -469,6 +509,17 @@ class _Runner:
         """One frontier run; ``table`` is the sub-batch's ZoneTable (on the device)."""
         seeds, overrides = jnp.asarray(seeds), jnp.asarray(overrides)
         D = self.devices
+        if self.native:
+            if D <= 1:
+                return _growth.grow_native(self.Wd, self.nbd, seeds, table, overrides, band, optimistic,
+                                           queue_capacity=self.Q)
+
+            def split(a):
+                return a.reshape((D, a.shape[0] // D) + a.shape[1:])
+            g = _pmapped_native(self.Q)(self.Wd, self.nbd, split(seeds),
+                                        table._replace(facets=split(table.facets), base=split(table.base)),
+                                        split(overrides), split(band), jnp.asarray(optimistic, bool))
+            return _growth.Growth(*(x.reshape((-1,) + x.shape[2:]) for x in g[:3]), g.steps.sum())
         if D <= 1:
             return _growth.grow_many(self.Wd, self.nbd, seeds, table, None, overrides, band, test=self.test,
                                      lanes=self.lanes, queue_capacity=self.Q, chunk=self.chunk,

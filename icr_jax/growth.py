@@ -35,7 +35,7 @@ from .errors import InvalidOptionError
 from .inclusion import LaneZones, decide, decide_lanes, lane_zones
 from .zones import PAD, ZoneTable
 
-__all__ = ["Growth", "grow_connected", "grow_many", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
+__all__ = ["Growth", "grow_connected", "grow_many", "grow_native", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
 
 UNKNOWN, PASS, FAIL = 0, 1, 2
 
@@ -295,3 +295,192 @@ def connected_component(ok, nbr, seeds):
 
     m, _ = lax.while_loop(cond, body, (start, jnp.bool_(True)))
     return m[:, :S]
+
+
+# ---------------------------------------------------------------------------------------------
+# The sequential ("native") kernel for the primitive test on the CPU.
+#
+# XLA's CPU runtime executes every operation of a loop body as a separate task, with a fixed
+# cost per operation and step (plus generic gathers and scatters): the lane kernel above
+# amortises that over 16 lanes and 8 candidates per step.  XLA can instead compile a whole while loop into one native function
+# (its "small while loop" hoisting, enabled by icr_jax.xla_flags), provided the loop holds no
+# scatter, sort, custom call or library-fused product.  This kernel is written for that mode: one
+# problem after another, one vertex at a time, with the paper's early exits (a vertex stops at its
+# first failed zone, a zone at its first satisfying column), i.e. the reference library's scalar
+# BFS.  Its decisions are the lane kernel's (the same certificates, band and overrides), so the
+# host re-decisions and reruns are unchanged.  Without the hoisting it would be slow, so callers
+# use it only where ``xla_flags.native_loops()`` says the loops are compiled natively.
+
+
+# key rows per zone (every column is tested on them first, to order the columns and drop the
+# ones that fail there) and rows per step of a column's scan; 16 and 16 were the fastest of
+# (4..32) x (8..32) on 64 cup grasps (L 8, mu 0.5): 0.34 ms per grasp, 32 and 32 0.39
+NATIVE_KEY_ROWS = 16
+NATIVE_ROW_CHUNK = 16
+
+
+def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=True, *, queue_capacity,
+                key_rows: int = NATIVE_KEY_ROWS, row_chunk: int = NATIVE_ROW_CHUNK) -> Growth:
+    """Breadth-first growth of F finger problems, primitive test, one problem and vertex at a time.
+
+    Args as ``grow_many`` (``table`` a ZoneTable), for the primitive test only.  ``key_rows``:
+    rows of each zone tested against every column first; ``row_chunk``: rows per step when a
+    column is checked against a whole zone.
+    Returns:
+      Growth with member/undecided (F, S), overflow (F,), steps = vertices tested.
+    """
+    for name, v in (("queue_capacity", queue_capacity), ("key_rows", key_rows), ("row_chunk", row_chunk)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
+            raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
+    if seeds.shape[0] == 0:
+        S = W.shape[0] - 1
+        return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
+    table = ZoneTable(*(jnp.asarray(x) for x in table))
+    return _grow_native(W, nbr, seeds, table, overrides, band, jnp.asarray(optimistic, bool),
+                        queue_capacity=int(queue_capacity), key_rows=int(key_rows), row_chunk=int(row_chunk))
+
+
+def _dus(x, v, *idx):
+    """x with element ``idx`` set to v (a dynamic-update-slice: scatters would stop the hoisting)."""
+    idx = tuple(jnp.asarray(i, jnp.int32) for i in idx)       # int64 loop counters under x64
+    return lax.dynamic_update_slice(x, jnp.reshape(v, (1,) * x.ndim).astype(x.dtype), idx)
+
+
+def _dot_last(a, b):
+    """sum_k a[..., k] b[..., k] (broadcasting) as explicit multiply-adds: XLA would turn a
+    multiply-reduce into a dot, which its CPU backend hands to a library fusion that the loop
+    hoisting cannot compile."""
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k] * b[..., k]
+    return out
+
+
+@partial(jax.jit, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
+def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_capacity, key_rows, row_chunk):
+    S = W.shape[0] - 1
+    M = W.shape[1]
+    F, Z, R = table.facets.shape
+    H = table.normals.shape[0]
+    D = nbr.shape[1]
+    Q = int(queue_capacity)
+    R0 = min(int(key_rows), R)
+    dt = W.dtype
+    # a constant 1 per wrench multiplies the offset: a . w + e is one sum of products
+    Wa = jnp.concatenate([W, jnp.ones(W.shape[:-1] + (1,), dt)], axis=-1)          # (S+1, M, K+1)
+    rows_all = jnp.concatenate([table.normals, table.offsets[:, None]], axis=-1).astype(dt)   # (H, K+1)
+    inf = jnp.asarray(jnp.inf, dt)
+    col_ids = jnp.arange(M)
+
+    CH = min(int(row_chunk), R)
+    while R % CH:   # chunks tile the rows exactly (R is a multiple of 32 in practice)
+        CH -= 1
+    nch = R // CH
+    R0 = min(R0, CH)          # the key rows lie in the first chunk, which is always loaded
+
+    def column_max(rz, n, wm, tf):
+        # max over the zone's n real rows of a . w + e for one column, CH rows at a time,
+        # stopping at the first chunk above tf (the column then cannot satisfy the zone)
+        def cond(c):
+            return (c[0] < n) & (c[1] <= tf)
+
+        def body(c):
+            r0, mx = c
+            return r0 + CH, jnp.maximum(mx, jnp.max(_dot_last(lax.dynamic_slice_in_dim(rz, r0, CH), wm)))
+
+        return lax.while_loop(cond, body, (jnp.int32(0), -inf))[1]
+
+    def zone_result(rz, n, w, tp, tf):
+        """1 pass, 2 fail, 3 open for one zone (rows rz (R, K+1), n real ones)."""
+        # every column on the key rows: the ones above tf there are out, and the others are
+        # tried in order of their key-row maximum, until one satisfies every row
+        ca = jnp.max(_dot_last(rz[None, :R0], w[:, None, :]), axis=-1)                # (M,)
+
+        def cond(c):
+            return jnp.any(c[0]) & (c[1] == 0)
+
+        def body(c):
+            alive, st, unsure = c
+            m = jnp.argmin(jnp.where(alive, ca, inf))
+            mx = column_max(rz, n, lax.dynamic_index_in_dim(w, m, 0, keepdims=False), tf)
+            return alive & (col_ids != m), (mx <= tp).astype(jnp.int32), unsure | ((mx > tp) & (mx <= tf))
+
+        _, st, unsure = lax.while_loop(cond, body, (ca <= tf, jnp.int32(n == 0), jnp.bool_(False)))
+        return jnp.where(st == 1, 1, jnp.where(unsure, 3, 2)).astype(jnp.int32)
+
+    def test(s, rows, nrows, tp, tf):
+        """1 pass, 2 fail, 3 undecided (the certificates of decide_lanes); zones in order, the
+        vertex stopping at its first failed zone."""
+        w = lax.dynamic_index_in_dim(Wa, s, 0, keepdims=False)                         # (M, K+1)
+
+        def zcond(c):
+            return (c[0] < Z) & (c[1] != 2)
+
+        def zbody(c):
+            z, res = c
+            r = zone_result(lax.dynamic_index_in_dim(rows, z, 0, keepdims=False), nrows[z], w, tp, tf)
+            # a failed zone fails the vertex; an open one leaves it open unless a later one fails
+            return z + 1, jnp.where(r == 1, res, r)
+
+        return lax.while_loop(zcond, zbody, (jnp.int32(0), jnp.int32(1)))[1]
+
+    def problem(f, c):
+        member, und, stamp, overflow, steps, rows_buf = c
+        seed = seeds[f]
+        f1 = f + 1
+        tp, tf = -band[f], band[f]
+        ids = table.facets[f]
+        nrows = jnp.sum(ids >= 0, axis=1, dtype=jnp.int32)                              # (Z,) real rows
+        gid = jnp.where(ids >= 0, ids + table.base[f], H - 1)
+        # the problem's zone rows (Z, R, K+1), gathered CH rows at a time up to each zone's real
+        # rows only (half the padded capacity on the cup); the rows a scan reads are exactly
+        # those chunks (the padding ids in the last one pick the padding row)
+        def load(i, rows):
+            z, r0 = i // nch, (i % nch) * CH
+            chunk = rows_all[lax.dynamic_slice(gid, (z, r0), (1, CH))[0]]                # (CH, K+1)
+            return lax.cond((r0 == 0) | (r0 < nrows[z]),
+                            lambda r: lax.dynamic_update_slice(r, chunk[None], (z, r0, jnp.int32(0))), lambda r: r, rows)
+        rows = lax.fori_loop(jnp.int32(0), jnp.int32(Z * nch), load, rows_buf)
+        stamp = _dus(stamp, f1, seed)
+        member = _dus(member, True, f, seed)
+        queue = jnp.full((Q,), S, jnp.int32)
+
+        def push(s, queue, tail, stamp, ovf):
+            # the not-yet-seen neighbours of s, in table order
+            def one(d, c):
+                queue, tail, stamp, ovf = c
+                n = nbr[s, d]
+                new = (n < S) & (stamp[n] != f1)
+                fits = new & (tail < Q)
+                stamp = _dus(stamp, jnp.where(new, f1, stamp[n]), n)
+                t = jnp.minimum(tail, Q - 1)
+                queue = _dus(queue, jnp.where(fits, n, queue[t]), t)
+                return queue, tail + fits.astype(jnp.int32), stamp, ovf | (new & ~fits)
+            return lax.fori_loop(jnp.int32(0), jnp.int32(D), one, (queue, tail, stamp, ovf))
+
+        queue, tail, stamp, ovf = push(seed, queue, jnp.int32(0), stamp, seed >= S)
+
+        def vcond(c):
+            return (c[1] < c[2]) & ~c[4]
+
+        def vbody(c):
+            queue, head, tail, stamp, ovf, member, und, steps = c
+            s = queue[head]
+            o = overrides[f, s]
+            r = lax.cond(o == UNKNOWN, lambda: test(s, rows, nrows, tp, tf), lambda: jnp.int32(1))
+            passes, decided = r == 1, r != 3
+            guess = jnp.where(optimistic, passes | ~decided, passes)
+            ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess))
+            member = _dus(member, ok, f, s)
+            und = _dus(und, ~decided & (o == UNKNOWN), f, s)
+            queue, tail, stamp, ovf = lax.cond(ok, lambda a: push(s, *a), lambda a: a, (queue, tail, stamp, ovf))
+            return queue, head + 1, tail, stamp, ovf, member, und, steps + 1
+
+        out = lax.while_loop(vcond, vbody, (queue, jnp.int32(0), tail, stamp, ovf, member, und, steps))
+        _, _, _, stamp, ovf, member, und, steps = out
+        return member, und, stamp, _dus(overflow, ovf & (seed < S), f), steps, rows
+
+    init = (jnp.zeros((F, S + 1), bool), jnp.zeros((F, S + 1), bool), jnp.zeros((S + 1,), jnp.int32),
+            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, R, rows_all.shape[1]), dt))
+    member, und, _, overflow, steps, _ = lax.fori_loop(jnp.int32(0), jnp.int32(F), problem, init)
+    return Growth(member[:, :S], und[:, :S], overflow, steps)

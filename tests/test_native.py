@@ -1,0 +1,185 @@
+"""The sequential growth kernel (growth.grow_native) and the XLA setting it relies on.
+
+* ``xla_flags.request`` adds XLA's loop option to XLA_FLAGS only when it can still take effect
+  (JAX not started, option not already given, not turned off), and merges it into an existing
+  ``--xla_backend_extra_options``; ``native_loops`` reports whether loops are really compiled
+  natively (in this session, where icr_jax is imported before JAX starts: yes; in a process
+  that starts JAX first or sets ICR_JAX_NATIVE_LOOPS=0: no, and "auto" then uses the lanes).
+* The native kernel's compiled program is one native call (what makes it fast; if a JAX
+  version stopped hoisting it, ``native_loops`` and this test would disagree).
+* Its masks, undecided sets and overflow flags equal the lane kernel's (grow_many) on real cup
+  zones, for both kinds of run (optimistic / pessimistic), with random host overrides, in
+  float32 and float64, on one device and split over two (pmap).
+* ``compute_icr_batch(kernel="native")`` gives the regions of ``kernel="lanes"`` (and of
+  ``compute_icr``), including after a queue overflow (re-allocation); option errors.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import icr_jax as icr
+from icr_jax import growth, xla_flags
+from icr_jax.batch import prepare_batch
+from icr_jax.errors import InvalidOptionError
+from icr_jax.icr import decision_band, device_tables
+from icr_jax.zones import zone_table
+
+from conftest import icr_obj
+
+REPO = Path(__file__).resolve().parent.parent
+TWS = icr.InsphereTWS(0.75)
+
+
+def _run(code: str, env_extra: dict) -> str:
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)
+    env.update(env_extra)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip().splitlines()[-1]
+
+
+PROBE = ("import os, icr_jax; from icr_jax.xla_flags import native_loops; "
+         "print(repr((os.environ.get('XLA_FLAGS'), native_loops())))")
+
+
+def test_request_sets_the_option_before_jax_starts():
+    flags, native = eval(_run(PROBE, {}))
+    assert flags == f"--xla_backend_extra_options={xla_flags.OPTION}={xla_flags.THRESHOLD}"
+    assert native is True
+
+
+def test_request_merges_into_existing_backend_options():
+    flags, native = eval(_run(PROBE, {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_fold_all_constants=1 "
+                                                   "--xla_force_host_platform_device_count=2"}))
+    assert flags == (f"--xla_backend_extra_options=xla_cpu_fold_all_constants=1,{xla_flags.OPTION}="
+                     f"{xla_flags.THRESHOLD} --xla_force_host_platform_device_count=2")
+    assert native is True
+
+
+def test_request_leaves_a_users_own_setting_alone():
+    given = f"--xla_backend_extra_options={xla_flags.OPTION}=100"
+    flags, native = eval(_run(PROBE, {"XLA_FLAGS": given}))
+    assert flags == given
+    assert native is False          # 100 bytes: loops of real size are not compiled natively
+
+
+def test_turned_off_or_too_late_means_lanes():
+    flags, native = eval(_run(PROBE, {"ICR_JAX_NATIVE_LOOPS": "0"}))
+    assert flags is None and native is False
+    code = ("import jax, jax.numpy as jnp; jnp.zeros(1); import os, icr_jax; "
+            "from icr_jax.batch import _native_kernel; from icr_jax.xla_flags import native_loops; "
+            "print(repr((os.environ.get('XLA_FLAGS'), native_loops(), "
+            "_native_kernel('auto', 'primitive', 'connected', 'frontier'))))")
+    flags, native, chosen = eval(_run(code, {}))
+    assert flags is None and native is False and chosen is False
+
+
+def _problems(name, mu, L, B, seed, dtype):
+    obj = icr_obj(name)
+    c = icr.Frictional(mu=mu, edges=L, centre_wrench=True)
+    g, hulls = icr.random_grasps(obj, c, 4, B, seed=seed, return_hulls=True)
+    preps = prepare_batch(obj, g, c, TWS, hulls=hulls)
+    Wd, nbd, wscale = device_tables(obj, c, dtype)
+    N, F = 4, 4 * B
+    Z = max(p.zones.capacity[0] for p in preps)
+    R = max(p.zones.capacity[1] for p in preps)
+    table = zone_table([p.zones for p in preps], F, Z, R, dtype)
+    seeds = np.concatenate([p.grasp for p in preps]).astype(np.int32)
+    band = np.repeat([decision_band(dtype, wscale, p.eps) for p in preps], N).astype(dtype)
+    rng = np.random.default_rng(seed)
+    ov = np.zeros((F, obj.num_points + 1), np.int8)
+    pick = rng.random(ov.shape) < 0.02
+    ov[pick] = rng.integers(1, 3, int(pick.sum()))
+    return Wd, nbd, seeds, table, ov, band
+
+
+def test_native_kernel_is_one_native_call():
+    assert xla_flags.native_loops()
+    Wd, nbd, seeds, table, ov, band = _problems("cup", 0.5, 6, 2, 1, np.float64)
+    tj = growth.ZoneTable(*(jnp.asarray(x) for x in table))
+    text = growth._grow_native.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
+                                     jnp.bool_(True), queue_capacity=256, key_rows=growth.NATIVE_KEY_ROWS,
+                                     row_chunk=growth.NATIVE_ROW_CHUNK).compile().as_text()
+    entry = text[text.index("ENTRY"):]
+    assert "xla_cpu_small_call" in entry and " while(" not in entry
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), (0.2, 6, 4), (0.8, 10, 5)])
+def test_native_equals_lanes(dtype, mu, L, seed):
+    Wd, nbd, seeds, table, ov, band = _problems("cup", mu, L, 12, seed, dtype)
+    for optimistic in (True, False):
+        for o in (np.zeros_like(ov), ov):
+            a = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, jnp.asarray(o), jnp.asarray(band),
+                                 test="primitive", lanes=16, queue_capacity=2048, optimistic=optimistic)
+            b = growth.grow_native(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(o), jnp.asarray(band),
+                                   optimistic, queue_capacity=2048)
+            for x, y in zip(a[:3], b[:3]):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+            assert np.asarray(b.member).sum() > len(seeds)        # regions grew beyond the seeds
+
+
+def test_native_overflow_matches_lanes():
+    # a queue far too small: both kernels flag the same problems (the caller re-allocates)
+    Wd, nbd, seeds, table, ov, band = _problems("cup", 0.8, 8, 6, 7, np.float64)
+    z = jnp.zeros_like(jnp.asarray(ov))
+    a = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, z, jnp.asarray(band), test="primitive",
+                         lanes=16, queue_capacity=12)
+    b = growth.grow_native(Wd, nbd, jnp.asarray(seeds), table, z, jnp.asarray(band), True, queue_capacity=12)
+    assert np.asarray(b.overflow).any()
+    np.testing.assert_array_equal(np.asarray(a.overflow), np.asarray(b.overflow))
+
+
+@pytest.mark.parametrize("name, mu, L", [("cup", 0.5, 8), ("Fish_5k", 0.8, 6), ("sphere", 0.3, 4)])
+def test_batch_native_equals_lanes_and_compute_icr(name, mu, L):
+    obj = icr_obj(name)
+    c = icr.Frictional(mu=mu, edges=L, centre_wrench=True)
+    g = icr.random_grasps(obj, c, 4, 10, seed=11)
+    a = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="lanes")
+    b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="native")
+    assert (b.status == 0).all()
+    np.testing.assert_array_equal(a.masks, b.masks)
+    for i in range(3):
+        r = icr.compute_icr(obj, g[i], contact=c, tws=TWS)
+        assert [set(map(int, x)) for x in r.regions] == [set(map(int, x)) for x in b.regions[i]]
+
+
+def test_batch_native_after_reallocation(monkeypatch):
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.8, edges=8, centre_wrench=True)
+    g = icr.random_grasps(obj, c, 4, 6, seed=2)
+    a = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="lanes")
+    from icr_jax import batch
+    orig = batch._Runner.__init__
+
+    def small_queue(self, *args, **kw):
+        orig(self, *args, **kw)
+        self.Q = 8                     # overflows at once: the runner must grow it and rerun
+    monkeypatch.setattr(batch._Runner, "__init__", small_queue)
+    b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="native")
+    np.testing.assert_array_equal(a.masks, b.masks)
+
+
+def test_kernel_option_errors():
+    obj = icr_obj("cup")
+    g = np.array([[0, 500, 1000, 1500]])
+    with pytest.raises(InvalidOptionError, match="kernel must be one of"):
+        icr.compute_icr_batch(obj, g, kernel="fast")
+    with pytest.raises(InvalidOptionError, match="primitive test"):
+        icr.compute_icr_batch(obj, g, test="lp", kernel="native")
+    with pytest.raises(InvalidOptionError, match="primitive test"):
+        icr.compute_icr_batch(obj, g, explore="all", kernel="native")
+    with pytest.raises(InvalidOptionError, match="queue_capacity"):
+        growth.grow_native(jnp.zeros((3, 1, 6)), jnp.zeros((3, 1), jnp.int32), jnp.zeros((1,), jnp.int32),
+                           zone_table([], 1, 1, 1, np.float64), jnp.zeros((1, 3), jnp.int8), jnp.zeros(1),
+                           queue_capacity=0)
