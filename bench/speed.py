@@ -51,6 +51,7 @@ split_cpu()  # one XLA CPU device per core, before JAX starts (bench/host_device
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
+from icr_jax.xla_flags import native_loops  # noqa: E402
 from baseline import Baseline, compare_regions, hull_alone  # noqa: E402
 from provenance import library_state, machine_info  # noqa: E402
 
@@ -97,9 +98,9 @@ def make_object(kind: str, k: int):
     return obj, desc + "; normals = -trimesh vertex normals"
 
 
-def ours(obj, grasps, contact, test="primitive", batch_size=64):
+def ours(obj, grasps, contact, test="primitive", batch_size=64, kernel="auto"):
     r = icr.compute_icr_batch(obj, grasps, contact=contact, tws=TWS, test=test, explore="connected",
-                              batch_size=batch_size)
+                              batch_size=batch_size, kernel=kernel)
     return r
 
 
@@ -186,18 +187,29 @@ def section_main(p, log):
     t0 = time.perf_counter()
     warm_l = ours(obj, lp_g, c, "lp")
     warm_l_wall = time.perf_counter() - t0
+    # the lane kernel (growth.grow_many) on the same grasps, for comparison with the default
+    # one ("auto": growth.grow_native where XLA compiles its loops natively, see xla_flags)
+    t0 = time.perf_counter()
+    warm_pl = ours(obj, grasps, c, "primitive", kernel="lanes")
+    warm_pl_wall = time.perf_counter() - t0
     log(f"  warm-up primitive {warm_p_wall:.2f} s (compile {warm_p.timing_s['compile']:.2f} s), "
-        f"LP {warm_l_wall:.2f} s (compile {warm_l.timing_s['compile']:.2f} s)")
+        f"LP {warm_l_wall:.2f} s (compile {warm_l.timing_s['compile']:.2f} s), primitive with the lane kernel "
+        f"{warm_pl_wall:.2f} s (compile {warm_pl.timing_s['compile']:.2f} s); default kernel: "
+        f"{'native' if native_loops() else 'lanes'}")
     bl = Baseline(obj, c, TWS, "primitive", "loop")
     bz = Baseline(obj, c, TWS, "primitive", "zone")
-    rec = {k: [] for k in ("ours_primitive", "ours_primitive_lpset", "ours_lp", "baseline_loop",
+    rec = {k: [] for k in ("ours_primitive", "ours_primitive_lanes", "ours_primitive_lpset", "ours_lp", "baseline_loop",
                            "baseline_zone", "hull_alone", "hull_alone_bare")}
     parts_p, parts_l, each_loop, each_zone = [], [], [], []
     res_loop = res_zone = None
+    same_lanes = bool(np.array_equal(warm_pl.masks, warm_p.masks))
     for rep in range(p["reps"]):
         r = ours(obj, grasps, c, "primitive")
         rec["ours_primitive"].append(r.timing_s["total"] / len(grasps))
         parts_p.append(per_grasp_timing(r, len(grasps)))
+        r = ours(obj, grasps, c, "primitive", kernel="lanes")
+        rec["ours_primitive_lanes"].append(r.timing_s["total"] / len(grasps))
+        same_lanes &= bool(np.array_equal(r.masks, warm_p.masks))
         res_loop, w = bl.run_many(grasps)
         rec["baseline_loop"].append(w / len(grasps))
         each_loop.extend(x.timing_s["total"] for x in res_loop)
@@ -225,6 +237,7 @@ def section_main(p, log):
         "ours_primitive_over_hull_alone": m["ours_primitive"] / m["hull_alone"],
         # against the Qhull call icr_jax itself makes (no volume / area): no target, for scale
         "ours_primitive_over_bare_qhull_alone": m["ours_primitive"] / m["hull_alone_bare"],
+        "ours_primitive_lanes_over_hull_alone": m["ours_primitive_lanes"] / m["hull_alone"],
         "ours_lp_over_ours_primitive": m["ours_lp"] / m["ours_primitive_lpset"],
         "baseline_lp_over_ours_lp": (w_lp / len(res_lp)) / m["ours_lp"] if res_lp else float("nan"),
     }
@@ -249,7 +262,10 @@ def section_main(p, log):
         "object": desc, "S": obj.num_points, "contact": c.describe(), "tws": TWS.describe(),
         "explore": "connected", "count": len(grasps), "lp_count": len(lp_g), "lp_baseline_count": len(res_lp),
         "reps": p["reps"],
+        "default_primitive_kernel": "native" if native_loops() else "lanes",
+        "lanes_regions_identical": same_lanes,
         "warmup": {"primitive_s": warm_p_wall, "primitive_compile_s": warm_p.timing_s["compile"],
+                   "primitive_lanes_s": warm_pl_wall, "primitive_lanes_compile_s": warm_pl.timing_s["compile"],
                    "lp_s": warm_l_wall, "lp_compile_s": warm_l.timing_s["compile"]},
         "s_per_grasp_median": m, "s_per_grasp_reps": rec,
         "grasps_per_s": {k: 1.0 / v for k, v in m.items()},
@@ -376,7 +392,9 @@ def print_tables(res):
     print("\n=== main: cup, frictional mu 0.5, L 8 + centre, InsphereTWS(0.75), connected "
           f"({m['count']} grasps, LP {m['lp_count']}; medians of {m['reps']} interleaved repeats) ===")
     print(f"{'method':36s} {'ms/grasp':>9s} {'grasps/s':>9s}")
-    rows = [("icr_jax primitive", md["ours_primitive"]), ("icr_jax LP", md["ours_lp"]),
+    rows = [(f"icr_jax primitive ({m.get('default_primitive_kernel', '?')} kernel)", md["ours_primitive"]),
+            ("icr_jax primitive, lane kernel", md.get("ours_primitive_lanes", float("nan"))),
+            ("icr_jax LP", md["ours_lp"]),
             ("icr_jax primitive (LP grasps)", md["ours_primitive_lpset"]),
             ("baseline primitive (Alg.3, loop)", md["baseline_loop"]),
             ("baseline primitive (numpy per zone)", md["baseline_zone"]),
@@ -393,7 +411,8 @@ def print_tables(res):
         t = m["targets"].get(k)
         flag = "" if t is None else f"  target {t}: {'met' if m['target_met'][k] else 'NOT met'}"
         print(f"  {k:42s} {v:8.2f}{flag}")
-    print(f"region mismatches ours vs baseline: {m['mismatches']}")
+    print(f"region mismatches ours vs baseline: {m['mismatches']}; lane kernel's regions identical to the "
+          f"default's: {m.get('lanes_regions_identical')}")
     print(f"memory: {m['memory']}")
     for name, key, col in (("batch size", "batch", "batch_size"), ("N fingers", "N", "N"),
                            ("L edges", "L", "L"), ("S vertices", "S", "S")):

@@ -209,18 +209,32 @@ def run_variant(obj, centre, count, sub, tests, log, save, out):
         out.update(centre_column=centre, count=count, grasp_generation_s=t_grasps,
                    zone_rows={str(L): r for L, r in rows.items()})
         t_warm = 0.0
-        for L in LS:
-            t1 = time.perf_counter()
-            warm[L].result()
-            t_warm += time.perf_counter() - t1
-            for mu in MUS:
+        order = [(L, mu) for L in LS for mu in MUS]
+
+        def prepare(L, mu):
+            # eps and search zones of a cell, once for both tests (compute_icr_batch(prepared=...));
+            # built in a second background thread while the previous cell's kernels run, since
+            # those leave about 0.4 of the 2 cores idle (host steps between kernel calls); the
+            # time counted is this call's own wall time, contention included
+            c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
+            t0 = time.perf_counter()
+            preps = prepare_batch(obj, grasps[(L, mu)], c, tws, hulls=hulls[(L, mu)])
+            return preps, time.perf_counter() - t0
+
+        with ThreadPoolExecutor(1) as prep_bg:
+            pending = prep_bg.submit(prepare, *order[0])
+            for i, (L, mu) in enumerate(order):
+                if mu == MUS[0]:
+                    t1 = time.perf_counter()
+                    warm[L].result()
+                    t_warm += time.perf_counter() - t1
                 c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
                 cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist(),
                         "beside_warm_up": not all(f.done() for f in warm.values())}
-                # eps and search zones once for both tests (compute_icr_batch(prepared=...))
-                t0 = time.perf_counter()
-                preps = prepare_batch(obj, grasps[(L, mu)], c, tws, hulls=hulls[(L, mu)])
-                cell["zones_s"] = prep_s = time.perf_counter() - t0
+                preps, prep_s = pending.result()
+                if i + 1 < len(order):
+                    pending = prep_bg.submit(prepare, *order[i + 1])
+                cell["zones_s"] = prep_s
                 for test in tests:
                     cell[test] = run_cell(obj, grasps[(L, mu)], preps, prep_s, c, tws, test, sub, rows[L])
                 cells[f"L{L}_mu{mu}"] = cell
