@@ -434,31 +434,36 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         gid = jnp.where(ids >= 0, ids + table.base[f], H - 1)
         # the problem's zone rows (Z, R, K+1), gathered CH rows at a time up to each zone's real
         # rows only (half the padded capacity on the cup); the rows a scan reads are exactly
-        # those chunks (the padding ids in the last one pick the padding row)
-        def load(i, rows):
-            z, r0 = i // nch, (i % nch) * CH
-            chunk = rows_all[lax.dynamic_slice(gid, (z, r0), (1, CH))[0]]                # (CH, K+1)
-            return lax.cond((r0 == 0) | (r0 < nrows[z]),
-                            lambda r: lax.dynamic_update_slice(r, chunk[None], (z, r0, jnp.int32(0))), lambda r: r, rows)
-        rows = lax.fori_loop(jnp.int32(0), jnp.int32(Z * nch), load, rows_buf)
+        # those chunks (the padding ids in the last one pick the padding row; the first chunk,
+        # the key rows, is always loaded)
+        def load_zone(z, rows):
+            def load(r0, rows):
+                chunk = rows_all[lax.dynamic_slice(gid, (z, r0 * CH), (1, CH))[0]]         # (CH, K+1)
+                return lax.dynamic_update_slice(rows, chunk[None], (z, r0 * CH, jnp.int32(0)))
+            # no lax.cond here or below: a conditional copies the buffers it updates
+            return lax.fori_loop(jnp.int32(0), jnp.maximum((nrows[z] + CH - 1) // CH, 1), load, rows)
+        rows = lax.fori_loop(jnp.int32(0), jnp.int32(Z), load_zone, rows_buf)
         stamp = _dus(stamp, f1, seed)
         member = _dus(member, True, f, seed)
-        queue = jnp.full((Q,), S, jnp.int32)
+        queue = jnp.full((Q + 1,), S, jnp.int32)       # slot Q: where entries that do not fit go
 
-        def push(s, queue, tail, stamp, ovf):
-            # the not-yet-seen neighbours of s, in table order
-            def one(d, c):
-                queue, tail, stamp, ovf = c
-                n = nbr[s, d]
-                new = (n < S) & (stamp[n] != f1)
-                fits = new & (tail < Q)
-                stamp = _dus(stamp, jnp.where(new, f1, stamp[n]), n)
-                t = jnp.minimum(tail, Q - 1)
-                queue = _dus(queue, jnp.where(fits, n, queue[t]), t)
-                return queue, tail + fits.astype(jnp.int32), stamp, ovf | (new & ~fits)
-            return lax.fori_loop(jnp.int32(0), jnp.int32(D), one, (queue, tail, stamp, ovf))
+        def push(s, ok, queue, tail, stamp, ovf):
+            # the not-yet-seen neighbours of s, in table order, if ok.  The stamps are read in
+            # one gather before any is written (a row's neighbours are distinct), and the D
+            # writes are unrolled, masked rather than under a lax.cond, and do not read the
+            # arrays they update: otherwise XLA keeps copies of the (S+1,) stamps, O(S) work
+            # per vertex on a big mesh.  Ids not to be marked go to the sentinel slot S,
+            # entries that do not fit to the queue's spare slot Q.
+            nb = nbr[s]                                                                  # (D,)
+            new = ok & (nb < S) & (stamp[nb] != f1)
+            pos = tail + jnp.cumsum(new, dtype=jnp.int32) - 1
+            fits = new & (pos < Q)
+            for d in range(D):
+                stamp = _dus(stamp, f1, jnp.where(new[d], nb[d], S))
+                queue = _dus(queue, nb[d], jnp.where(fits[d], pos[d], Q))
+            return queue, tail + jnp.sum(fits, dtype=jnp.int32), stamp, ovf | jnp.any(new & ~fits)
 
-        queue, tail, stamp, ovf = push(seed, queue, jnp.int32(0), stamp, seed >= S)
+        queue, tail, stamp, ovf = push(seed, True, queue, jnp.int32(0), stamp, seed >= S)
 
         def vcond(c):
             return (c[1] < c[2]) & ~c[4]
@@ -473,7 +478,7 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
             ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess))
             member = _dus(member, ok, f, s)
             und = _dus(und, ~decided & (o == UNKNOWN), f, s)
-            queue, tail, stamp, ovf = lax.cond(ok, lambda a: push(s, *a), lambda a: a, (queue, tail, stamp, ovf))
+            queue, tail, stamp, ovf = push(s, ok, queue, tail, stamp, ovf)
             return queue, head + 1, tail, stamp, ovf, member, und, steps + 1
 
         out = lax.while_loop(vcond, vbody, (queue, jnp.int32(0), tail, stamp, ovf, member, und, steps))
