@@ -364,7 +364,6 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
     H = table.normals.shape[0]
     D = nbr.shape[1]
     Q = int(queue_capacity)
-    R0 = min(int(key_rows), R)
     dt = W.dtype
     # a constant 1 per wrench multiplies the offset: a . w + e is one sum of products
     Wa = jnp.concatenate([W, jnp.ones(W.shape[:-1] + (1,), dt)], axis=-1)          # (S+1, M, K+1)
@@ -375,8 +374,7 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
     CH = min(int(row_chunk), R)
     while R % CH:   # chunks tile the rows exactly (R is a multiple of 32 in practice)
         CH -= 1
-    nch = R // CH
-    R0 = min(R0, CH)          # the key rows lie in the first chunk, which is always loaded
+    R0 = min(int(key_rows), CH)    # the key rows lie in the first chunk, which is always loaded
 
     def column_max(rz, n, wm, tf):
         # max over the zone's n real rows of a . w + e for one column, CH rows at a time,
