@@ -308,8 +308,10 @@ def connected_component(ok, nbr, seeds):
 # problem after another, one vertex at a time, with the paper's early exits (a vertex stops at its
 # first failed zone, a zone at its first satisfying column), i.e. the reference library's scalar
 # BFS.  Its decisions are the lane kernel's (the same certificates, band and overrides), so the
-# host re-decisions and reruns are unchanged.  Without the hoisting it would be slow, so callers
-# use it only where ``xla_flags.native_loops()`` says the loops are compiled natively.
+# host re-decisions and reruns are unchanged.  Without the hoisting it runs body operation by
+# operation like any XLA loop (on 64 cup grasps, one device: 0.71-0.73 ms of CPU per grasp,
+# against 0.33-0.49 hoisted and 0.94-0.95 for the lane kernel, which has the lower wall time
+# there), so callers choose it by default only where ``xla_flags.native_loops()`` holds.
 
 
 # key rows per zone (every column is tested on them first, to order the columns and drop the
