@@ -55,6 +55,19 @@ class Growth(NamedTuple):
     steps: jax.Array
 
 
+def _no_problems(W) -> Growth:
+    """The Growth of zero finger problems on a mesh with wrench table W (S+1, M, K)."""
+    S = W.shape[0] - 1
+    return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
+
+
+def _table_ids(table: ZoneTable, f):
+    """(Z, R) rows of problem f's zones in ``table.normals`` / ``table.offsets``: its grasp's own
+    facet ids offset by its base, padding (-1) mapped to the table's last row, the padding row."""
+    ids = table.facets[f]
+    return jnp.where(ids >= 0, ids + table.base[f], table.normals.shape[0] - 1)
+
+
 def _lane_enqueue(queue, tail, stamp, overflow, f1, cand, mask, S, Q, C):
     """Append the not-yet-seen ids of ``cand`` where ``mask`` to one lane's queue.
 
@@ -114,8 +127,7 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
     else:
         AT = jnp.swapaxes(A, 2, 3)                     # the kernel works with rows last
     if seeds.shape[0] == 0:
-        S = W.shape[0] - 1
-        return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
+        return _no_problems(W)
     return _grow_many(W, nbr, seeds, AT, e, overrides, band, jnp.asarray(optimistic, bool), test=test,
                       lanes=lanes, queue_capacity=queue_capacity, chunk=chunk)
 
@@ -146,8 +158,7 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
         # at once, so idle lanes cost no stage-3 work)
         g = jnp.minimum(f, F - 1)
         if isinstance(AT, ZoneTable):
-            ids = AT.facets[g]                                       # (Z, R), the grasp's own ids
-            ids = jnp.where(ids >= 0, ids + AT.base[g], AT.normals.shape[0] - 1)   # -1: the padding row
+            ids = _table_ids(AT, g)                                  # (Z, R)
             a, ee = jnp.swapaxes(AT.normals[ids], 1, 2), AT.offsets[ids]
         else:
             a, ee = AT[g], e[g]
@@ -335,8 +346,7 @@ def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=Tru
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
             raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
     if seeds.shape[0] == 0:
-        S = W.shape[0] - 1
-        return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
+        return _no_problems(W)
     table = ZoneTable(*(jnp.asarray(x) for x in table))
     return _grow_native(W, nbr, seeds, table, overrides, band, jnp.asarray(optimistic, bool),
                         queue_capacity=int(queue_capacity), key_rows=int(key_rows), row_chunk=int(row_chunk))
@@ -363,7 +373,6 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
     S = W.shape[0] - 1
     M = W.shape[1]
     F, Z, R = table.facets.shape
-    H = table.normals.shape[0]
     D = nbr.shape[1]
     Q = int(queue_capacity)
     dt = W.dtype
@@ -431,7 +440,7 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         tp, tf = -band[f], band[f]
         ids = table.facets[f]
         nrows = jnp.sum(ids >= 0, axis=1, dtype=jnp.int32)                              # (Z,) real rows
-        gid = jnp.where(ids >= 0, ids + table.base[f], H - 1)
+        gid = _table_ids(table, f)
         # the problem's zone rows (Z, R, K+1), gathered CH rows at a time up to each zone's real
         # rows only (half the padded capacity on the cup); the rows a scan reads are exactly
         # those chunks (the padding ids in the last one pick the padding row; the first chunk,

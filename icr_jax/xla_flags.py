@@ -34,7 +34,8 @@ _EXTRA = "--xla_backend_extra_options="
 def _backends_started() -> bool:
     try:
         from jax._src import xla_bridge
-        return bool(getattr(xla_bridge, "_backends", {}))
+        started = getattr(xla_bridge, "backends_are_initialized", None)   # JAX's own test, where it has one
+        return bool(started()) if started is not None else bool(getattr(xla_bridge, "_backends", {}))
     except Exception:  # pragma: no cover - a JAX without that module: assume started, change nothing
         return True
 
