@@ -148,6 +148,8 @@ def raise_for(prep: PreparedGrasp):
         raise HullError(prep.message)
     if prep.status == Status.NOT_FORCE_CLOSURE:
         raise NotForceClosureError(prep.message, prep.gws.insphere_radius)
+    if prep.status == Status.INVALID_GRASP:
+        raise InvalidGraspError(prep.message)
     if prep.status == Status.TWS_NOT_CONTAINED:
         viol = prep.eps - prep.gws.b
         h = int(np.argmax(viol))
@@ -204,7 +206,7 @@ def resolve_on_host(test: str, W64: np.ndarray, zones: SearchZones, pairs) -> tu
     finger_zones: dict = {}
     for n, s in pairs:
         if n not in finger_zones:
-            finger_zones[n] = zones.finger(n)
+            finger_zones[n] = zones.finger_real(n)
         ok, k = decide_host(test, *finger_zones[n], W64[s], int(zones.count[n]))
         out.append((int(n), int(s), ok))
         solves += k
@@ -234,12 +236,15 @@ def finish_on_host(test: str, W64: np.ndarray, zones: SearchZones, n: int, membe
     would be needed, the decisions [(vertex, passes)] made, LP solves).
     """
     limit = HOST_GROWTH_LIMIT if limit is None else limit
-    A, e = zones.finger(n)
+    A, e = zones.finger_real(n)
     count = int(zones.count[n])
     m = member.copy()
     members = np.flatnonzero(m)
     tested = m.copy()
-    tested[indices[np.concatenate([np.arange(indptr[v], indptr[v + 1]) for v in members])]] = True
+    # the neighbours of every member: CSR ranges concatenated without a Python loop
+    lo, hi = indptr[members], indptr[members + 1]
+    lens = hi - lo
+    tested[indices[np.repeat(lo - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))]] = True
     todo = [int(v) for v in np.flatnonzero(undecided)]
     decisions, solves = [], 0
     while todo:

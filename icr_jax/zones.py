@@ -97,6 +97,20 @@ class SearchZones(NamedTuple):
         nA, ne = self._tables(np.float64)
         return nA[self.facets[n]], ne[self.facets[n]]
 
+    def finger_real(self, n: int):
+        """(A (C, r, K), e (C, r)): ``finger(n)`` cut to its C = count[n] real zones and the r
+        rows the largest of them uses (what a host decision reads: a tenth of ``finger``'s
+        work on the cup), padding as in ``finger``."""
+        ids = self.facets[n, :int(self.count[n])]
+        used = np.flatnonzero((ids >= 0).any(axis=0))
+        ids = ids[:, :int(used[-1]) + 1 if used.size else 0]
+        real = ids >= 0
+        safe = np.where(real, ids, 0)
+        A = np.take(self.normals, safe, axis=0)
+        A[~real] = 0.0
+        e = np.where(real, np.take(self.offsets, safe), PAD)
+        return A, e
+
 
 class ZoneTable(NamedTuple):
     """Zones of F finger problems as facet ids into one shared table (what the growth kernel
@@ -131,16 +145,26 @@ def table_rows(F: int, Z: int, R: int, K: int) -> int:
     return F * Z * R // K + 1
 
 
-def zone_table(zone_list, F: int, Z: int, R: int, dtype) -> ZoneTable:
+def zone_table(zone_list, F: int, Z: int, R: int, dtype, out: Optional[ZoneTable] = None) -> ZoneTable:
     """Pack the zones of whole grasps (``zone_list``: SearchZones of N fingers each, capacity at
-    most (Z, R)) into a ZoneTable of F problems; problems beyond the grasps are padding."""
-    K = zone_list[0].normals.shape[1] if zone_list else 1
+    most (Z, R)) into a ZoneTable of F problems; problems beyond the grasps are padding.
+
+    ``out``: a table of these shapes (from an earlier call) to pack into instead of new arrays
+    (no computation may still be reading it).  Only what the kernels read is written: rows
+    beyond the grasps' facets, other than the padding row, are never referenced (the padding
+    ids pick the padding row), so they keep what they held.
+    """
+    K = zone_list[0].normals.shape[1] if zone_list else out.normals.shape[1] if out is not None else 1
     H = table_rows(F, Z, R, K)
     pad = H - 1
-    facets = np.full((F, Z, R), -1, np.int32)
-    base = np.zeros(F, np.int32)
-    normals = np.zeros((H, K), dtype)
-    offsets = np.full(H, PAD, dtype)
+    if out is None:
+        out = ZoneTable(host_buffer((F, Z, R), np.int32, -1), host_buffer(F, np.int32, 0),
+                        host_buffer((H, K), dtype, 0), host_buffer(H, dtype, PAD))
+    elif out.facets.shape != (F, Z, R) or out.normals.shape != (H, K) or out.normals.dtype != np.dtype(dtype):
+        raise ValueError("zone_table: out has other shapes or dtype")
+    facets, base, normals, offsets = out
+    normals[pad] = 0
+    offsets[pad] = PAD
     f0 = h0 = 0
     for z in zone_list:
         n, zc, rc = z.facets.shape
@@ -151,11 +175,33 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype) -> ZoneTable:
             raise ValueError(f"zone_table: zones do not fit {F} problems of capacity ({Z}, {R})")
         normals[h0:h0 + h] = z.normals
         offsets[h0:h0 + h] = z.offsets
+        if zc < Z or rc < R:
+            facets[f0:f0 + n] = -1
         facets[f0:f0 + n, :zc, :rc] = z.facets
         base[f0:f0 + n] = h0
         f0 += n
         h0 += h
-    return ZoneTable(facets, base, normals, offsets)
+    facets[f0:] = -1
+    base[f0:] = 0
+    return out
+
+
+# XLA's CPU client uses a host array in place when it is this aligned, and copies it otherwise
+# (numpy aligns to 16 bytes): a sub-batch's 2 MB zone table then costs 0.04 instead of 0.4 ms
+HOST_ALIGN = 64
+
+
+def host_buffer(shape, dtype, fill) -> np.ndarray:
+    """A new array of ``shape`` filled with ``fill``, aligned so that passing it to a jitted
+    function on the CPU needs no copy.  Not to be written while a computation may read it."""
+    dtype = np.dtype(dtype)
+    shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
+    n = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    raw = np.empty(n + HOST_ALIGN, np.uint8)
+    off = (-raw.ctypes.data) % HOST_ALIGN
+    out = raw[off:off + n].view(dtype).reshape(shape)
+    out.fill(fill)
+    return out
 
 
 def bucket(n: int, base: int = 32) -> int:
@@ -177,15 +223,31 @@ def _scrambled_pow2(n: int) -> np.ndarray:
     return np.argsort((np.arange(n, dtype=np.uint64) * 2654435761) & 0xFFFFFFFF, kind="stable")
 
 
+@lru_cache(maxsize=4096)
 def _scrambled(H: int) -> np.ndarray:
     """A fixed scrambled order of H facet ids: ids sorted by their 32-bit multiplicative hash.
 
     Nearly every hull has its own facet count, so the order is cached once per power of two
     and filtered to the ids below H: filtering keeps the sorted order (no two ids share a
-    hash), so it is the order of H's own sort, at a fraction of its cost.
+    hash), so it is the order of H's own sort, at a fraction of its cost.  The result is
+    cached too (a few kB per facet count; hulls of one object have a few hundred counts).
     """
     big = _scrambled_pow2(1 << max(int(H) - 1, 0).bit_length())
-    return big[big < H]
+    out = big[big < H].astype(np.int32)
+    out.flags.writeable = False
+    return out
+
+
+@lru_cache(maxsize=4096)
+def _scrambled_pairs(H: int, K: int) -> tuple:
+    """(the scrambled facet order (H,), the facet of each of its H K (facet, point) pairs, and
+    0..H K - 1), cached per hull size: search_zones' per-pair arrays that do not depend on the hull."""
+    perm = _scrambled(H)
+    fid = np.repeat(perm, K)
+    pos = np.arange(H * K)
+    for a in (fid, pos):
+        a.flags.writeable = False
+    return perm, fid, pos
 
 
 def _incidence(gws: GraspWrenchSpace, n_fingers: int):
@@ -252,17 +314,37 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
       n_fingers: N.
       capacity: (Z, R) to pad to; default (M, bucket(largest zone)).  Must fit.
     """
-    fn, zn, slot, fid, count, _ = _incidence(gws, n_fingers)
+    # The zones of _incidence, placed straight into the padded array: a zone's rows are its
+    # vertex's (facet id) pairs in the scrambled facet order, so after one stable sort by point
+    # id, pair j of point p goes to slot j - (p's first pair), and its flat position is that plus
+    # a per-point offset.  Everything per point is a P-sized array (P = N M): 2.3x faster than
+    # going through _incidence's per-pair zone and finger arrays on the cup.
+    M = gws.num_columns
+    H, K = gws.simplices.shape
+    P = n_fingers * M
+    perm, fid, pos = _scrambled_pairs(H, K)
+    pid = np.take(gws.simplices, perm, axis=0).ravel()
+    key = pid.astype(np.uint8) if P <= 256 else pid.astype(np.uint16) if P <= 65536 else pid
+    order = np.argsort(key, kind="stable")          # radix sort of small ints, as in _incidence
+    runs = np.bincount(pid, minlength=P)            # (P,) facets per point
+    is_vert = runs > 0
+    per_finger = is_vert.reshape(n_fingers, M)
+    count = per_finger.sum(axis=1)
     zmax = int(count.max(initial=1))
-    rmax = int(slot.max(initial=0)) + 1
+    rmax = int(runs.max(initial=1))
     if capacity is None:
-        Z, R = max(gws.num_columns, 1), bucket(rmax)
+        Z, R = max(M, 1), bucket(rmax)
     else:
         Z, R = capacity
         if zmax > Z or rmax > R:
             raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
+    zone = np.cumsum(per_finger, axis=1).ravel() - 1            # (P,) the point's zone in its finger
+    first = np.cumsum(runs) - runs                              # (P,) its first pair in sorted order
+    offset = ((np.arange(P) // M) * Z + zone) * R - first       # (P,) flat position of slot 0, less first
+    dest = offset[key[order]]
+    dest += pos
     facets = np.full((n_fingers, Z, R), -1, dtype=np.int32)
-    facets.reshape(-1)[(fn * Z + zn) * R + slot] = fid   # flat: 1.5x faster than a 3-index scatter
+    facets.reshape(-1)[dest] = fid[order]
     return SearchZones(facets=facets, count=count.astype(np.int64), normals=gws.A, offsets=np.asarray(eps, np.float64))
 
 
