@@ -117,16 +117,8 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
     pts = gw.reshape(N * M, K)
     if not np.all(np.isfinite(pts)):
         raise HullError("the grasp's wrenches contain non-finite values")
-    # A flat point set has no interior: Qhull would fail or (joggled) return a sliver.
-    centred = pts - pts.mean(axis=0) if len(pts) else pts
-    try:
-        sv = np.linalg.svd(centred, compute_uv=False) if len(pts) > 1 else np.zeros(1)
-    except np.linalg.LinAlgError as exc:  # pragma: no cover - LAPACK on extreme values
-        raise HullError(f"cannot measure the span of the grasp's wrenches: {exc}") from None
-    rank = int((sv > 1e-12 * max(float(sv[0]), 1e-300)).sum()) if sv.size else 0
-    if len(pts) <= K or rank < K:
-        raise HullError(f"degenerate grasp wrench space: {len(pts)} wrenches spanning {rank} of {K} "
-                        f"dimensions (the contacts are too few, coplanar or repeated)")
+    if len(pts) <= K:   # K points or fewer span at most K - 1 dimensions: no hull
+        _check_rank(pts, [])
     errors = []
     for label, opts in attempts or QHULL_ATTEMPTS:
         try:
@@ -140,10 +132,34 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
         # the hull vertices, sorted: the points some facet holds (a count, not ConvexHull's
         # np.unique, which sorts every facet's ids: 112 of 137 us here)
         vertices = np.flatnonzero(np.bincount(simplices.ravel(), minlength=len(pts)))
+        if not b.min() > FORCE_CLOSURE_EPS:
+            # a flat point set has no interior, and its hull (joggled, or within Qhull's
+            # tolerance) has no facet clear of the origin: only then can the rank matter
+            _check_rank(pts, errors)
         return GraspWrenchSpace(wrenches=pts, A=np.ascontiguousarray(A), b=np.ascontiguousarray(b),
                                 simplices=simplices, vertices=vertices,
                                 insphere_radius=float(b.min()), qhull_options=label, num_columns=M)
+    _check_rank(pts, errors)
     raise HullError("Qhull failed on the grasp wrenches with every option set: " + "; ".join(errors))
+
+
+def _check_rank(pts: np.ndarray, errors: list) -> None:
+    """HullError if the points (P, K) span fewer than K dimensions (their hull has no interior).
+
+    Checked only where the hull failed or is not force closure (an SVD, 20 us, 1% of a hull):
+    a flat set makes Qhull fail ("initial simplex is flat") or, joggled, return a sliver.
+    """
+    K = pts.shape[1]
+    centred = pts - pts.mean(axis=0) if len(pts) else pts
+    try:
+        sv = np.linalg.svd(centred, compute_uv=False) if len(pts) > 1 else np.zeros(1)
+    except np.linalg.LinAlgError as exc:  # pragma: no cover - LAPACK on extreme values
+        raise HullError(f"cannot measure the span of the grasp's wrenches: {exc}") from None
+    rank = int((sv > 1e-12 * max(float(sv[0]), 1e-300)).sum()) if sv.size else 0
+    if len(pts) <= K or rank < K:
+        raise HullError(f"degenerate grasp wrench space: {len(pts)} wrenches spanning {rank} of {K} "
+                        f"dimensions (the contacts are too few, coplanar or repeated)"
+                        + (f"; Qhull: {'; '.join(errors)}" if errors else ""))
 
 
 def separated_from_origin(points: np.ndarray, iterations: int = 20, rounds: int = 10,
