@@ -352,10 +352,30 @@ def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=Tru
                         queue_capacity=int(queue_capacity), key_rows=int(key_rows), row_chunk=int(row_chunk))
 
 
+@partial(jax.jit, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
+def _grow_native_packed(W, nbr, seeds, table, overrides, band, optimistic, *, queue_capacity, key_rows, row_chunk):
+    """``_grow_native``'s results as one (F, S+1) uint8 array: member (bit 0) and undecided
+    (bit 1) of vertex s in column s, the overflow flag in column S.  One output is one
+    transfer: a call's three separate results cost about as much host time as a small
+    call's kernel on the CPU."""
+    g = _grow_native(W, nbr, seeds, table, overrides, band, optimistic, queue_capacity=queue_capacity,
+                     key_rows=key_rows, row_chunk=row_chunk)
+    code = g.member.astype(jnp.uint8) | (g.undecided.astype(jnp.uint8) << 1)
+    return jnp.concatenate([code, g.overflow.astype(jnp.uint8)[:, None]], axis=1)
+
+
 def _dus(x, v, *idx):
     """x with element ``idx`` set to v (a dynamic-update-slice: scatters would stop the hoisting)."""
     idx = tuple(jnp.asarray(i, jnp.int32) for i in idx)       # int64 loop counters under x64
     return lax.dynamic_update_slice(x, jnp.reshape(v, (1,) * x.ndim).astype(x.dtype), idx)
+
+
+def _dot_first(a, b):
+    """sum_k a[k, ...] b[k, ...] (broadcasting) as explicit multiply-adds (see _dot_last)."""
+    out = a[0] * b[0]
+    for k in range(1, a.shape[0]):
+        out = out + a[k] * b[k]
+    return out
 
 
 def _dot_last(a, b):
@@ -395,15 +415,15 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
 
         def body(c):
             r0, mx = c
-            return r0 + CH, jnp.maximum(mx, jnp.max(_dot_last(lax.dynamic_slice_in_dim(rz, r0, CH), wm)))
+            return r0 + CH, jnp.maximum(mx, jnp.max(_dot_first(lax.dynamic_slice_in_dim(rz, r0, CH, axis=1), wm)))
 
         return lax.while_loop(cond, body, (jnp.int32(0), -inf))[1]
 
     def zone_result(rz, n, w, tp, tf):
-        """1 pass, 2 fail, 3 open for one zone (rows rz (R, K+1), n real ones)."""
+        """1 pass, 2 fail, 3 open for one zone (rows rz (K+1, R), n real ones)."""
         # every column on the key rows: the ones above tf there are out, and the others are
         # tried in order of their key-row maximum, until one satisfies every row
-        ca = jnp.max(_dot_last(rz[None, :R0], w[:, None, :]), axis=-1)                # (M,)
+        ca = jnp.max(_dot_first(rz[:, None, :R0], w.T[:, :, None]), axis=-1)           # (M,)
 
         def cond(c):
             return jnp.any(c[0]) & (c[1] == 0)
@@ -417,21 +437,27 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         _, st, unsure = lax.while_loop(cond, body, (ca <= tf, jnp.int32(n == 0), jnp.bool_(False)))
         return jnp.where(st == 1, 1, jnp.where(unsure, 3, 2)).astype(jnp.int32)
 
-    def test(s, rows, nrows, tp, tf):
-        """1 pass, 2 fail, 3 undecided (the certificates of decide_lanes); zones in order, the
-        vertex stopping at its first failed zone."""
+    def test(s, rows, nrows, tp, tf, first):
+        """(1 pass, 2 fail, 3 undecided (the certificates of decide_lanes), the zone that failed
+        or ``first``).  Zone ``first`` goes first, then the others in order; the vertex stops
+        at its first failed zone.  The result does not depend on the order (one failed zone
+        fails the vertex), but the work does: ``first`` is the problem's last failed zone, which
+        on the cup fails the next boundary vertex often enough to leave 1.9 instead of 3.0
+        passing zones tested before a failing vertex's failed one."""
         w = lax.dynamic_index_in_dim(Wa, s, 0, keepdims=False)                         # (M, K+1)
 
         def zcond(c):
             return (c[0] < Z) & (c[1] != 2)
 
         def zbody(c):
-            z, res = c
+            i, res, _ = c
+            z = jnp.where(i == 0, first, jnp.where(i <= first, i - 1, i))
             r = zone_result(lax.dynamic_index_in_dim(rows, z, 0, keepdims=False), nrows[z], w, tp, tf)
             # a failed zone fails the vertex; an open one leaves it open unless a later one fails
-            return z + 1, jnp.where(r == 1, res, r)
+            return i + 1, jnp.where(r == 1, res, r), z
 
-        return lax.while_loop(zcond, zbody, (jnp.int32(0), jnp.int32(1)))[1]
+        _, res, z = lax.while_loop(zcond, zbody, (jnp.int32(0), jnp.int32(1), first))
+        return res, jnp.where(res == 2, z, first)
 
     def problem(f, c):
         member, und, stamp, overflow, steps, rows_buf = c
@@ -441,14 +467,16 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         ids = table.facets[f]
         nrows = jnp.sum(ids >= 0, axis=1, dtype=jnp.int32)                              # (Z,) real rows
         gid = _table_ids(table, f)
-        # the problem's zone rows (Z, R, K+1), gathered CH rows at a time up to each zone's real
+        # the problem's zone rows (Z, K+1, R), gathered CH rows at a time up to each zone's real
         # rows only (half the padded capacity on the cup); the rows a scan reads are exactly
         # those chunks (the padding ids in the last one pick the padding row; the first chunk,
-        # the key rows, is always loaded)
+        # the key rows, is always loaded).  Stored transposed, rows along the last axis: a
+        # chunk's products are then K+1 multiply-adds of contiguous vectors, which XLA
+        # vectorises (the (R, K+1) layout reduced along its short minor axis: 2.5x slower)
         def load_zone(z, rows):
             def load(r0, rows):
                 chunk = rows_all[lax.dynamic_slice(gid, (z, r0 * CH), (1, CH))[0]]         # (CH, K+1)
-                return lax.dynamic_update_slice(rows, chunk[None], (z, r0 * CH, jnp.int32(0)))
+                return lax.dynamic_update_slice(rows, chunk.T[None], (z, jnp.int32(0), r0 * CH))
             # no lax.cond here or below: a conditional copies the buffers it updates
             return lax.fori_loop(jnp.int32(0), jnp.maximum((nrows[z] + CH - 1) // CH, 1), load, rows)
         rows = lax.fori_loop(jnp.int32(0), jnp.int32(Z), load_zone, rows_buf)
@@ -478,23 +506,25 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
             return (c[1] < c[2]) & ~c[4]
 
         def vbody(c):
-            queue, head, tail, stamp, ovf, member, und, steps = c
+            queue, head, tail, stamp, ovf, member, und, steps, first = c
             s = queue[head]
             o = overrides[f, s]
-            r = lax.cond(o == UNKNOWN, lambda: test(s, rows, nrows, tp, tf), lambda: jnp.int32(1))
+            r, first = lax.cond(o == UNKNOWN, lambda: test(s, rows, nrows, tp, tf, first),
+                                lambda: (jnp.int32(1), first))
             passes, decided = r == 1, r != 3
             guess = jnp.where(optimistic, passes | ~decided, passes)
             ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess))
             member = _dus(member, ok, f, s)
             und = _dus(und, ~decided & (o == UNKNOWN), f, s)
             queue, tail, stamp, ovf = push(s, ok, queue, tail, stamp, ovf)
-            return queue, head + 1, tail, stamp, ovf, member, und, steps + 1
+            return queue, head + 1, tail, stamp, ovf, member, und, steps + 1, first
 
-        out = lax.while_loop(vcond, vbody, (queue, jnp.int32(0), tail, stamp, ovf, member, und, steps))
-        _, _, _, stamp, ovf, member, und, steps = out
+        out = lax.while_loop(vcond, vbody, (queue, jnp.int32(0), tail, stamp, ovf, member, und, steps,
+                                            jnp.int32(0)))
+        _, _, _, stamp, ovf, member, und, steps, _ = out
         return member, und, stamp, _dus(overflow, ovf & (seed < S), f), steps, rows
 
     init = (jnp.zeros((F, S + 1), bool), jnp.zeros((F, S + 1), bool), jnp.zeros((S + 1,), jnp.int32),
-            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, R, rows_all.shape[1]), dt))
+            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, rows_all.shape[1], R), dt))
     member, und, _, overflow, steps, _ = lax.fori_loop(jnp.int32(0), jnp.int32(F), problem, init)
     return Growth(member[:, :S], und[:, :S], overflow, steps)
