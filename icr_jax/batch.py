@@ -2,9 +2,11 @@
 
 Host: Qhull, eps and zones of every grasp in a thread pool (scipy's Qhull releases the
 GIL).  Grasps are bucketed by their zone capacity (facets per zone, rounded up) so that
-one large hull does not inflate everyone's padding; each bucket runs through one jitted,
-vmapped kernel in fixed-size sub-batches (padded, so the kernel compiles once per bucket
-shape).  Every grasp gets a Status; nothing raises for a single bad grasp.
+one large hull does not inflate everyone's padding; each bucket runs through one jitted
+kernel in fixed-size sub-batches (padded, so the kernel compiles once per bucket shape).
+The sub-batches run in a thread of their own as soon as their grasps are prepared, while
+the pool goes on with the next grasps (_Schedule).  Every grasp gets a Status; nothing
+raises for a single bad grasp.
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
 from .xla_flags import native_loops
-from .zones import PAD, ZoneTable, zone_table
+from .zones import PAD, ZoneTable, host_buffer, zone_table
 
 __all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
 
@@ -48,8 +50,10 @@ class BatchResult(NamedTuple):
       messages: list of B strings, why a status is not OK ("" if OK).
       host_decisions: (B,) vertices re-decided on the host; lp_solves: (B,) HiGHS solves.
       conditions: the parameters (JSON-ready).
-      timing_s: seconds in "hull" (wall, all threads), "kernel", "host", "total", and
-        "compile" (first-call kernel time of each new bucket shape, included in "kernel").
+      timing_s: seconds in "hull" (wall time of the host preparation: Qhull, eps and zones,
+        all threads), "kernel", "host", "total", and "compile" (first-call kernel time of each
+        new bucket shape, included in "kernel").  The kernels run while the host prepares the
+        next grasps, so "hull" + "kernel" + "host" can exceed "total".
     """
 
     grasps: np.ndarray
@@ -188,6 +192,21 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
 
     ``hulls``: optional list of B GraspWrenchSpace (or None) already computed for these rows.
     """
+    return list(_prepare_stream(obj, grasps, contact, tws, threads, hulls))
+
+
+# grasps per task of the Qhull pool: one future per grasp cost about 15 us of (GIL-held)
+# bookkeeping, 1% of a hull
+POOL_CHUNK = 8
+
+
+def _prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWrenchSpace,
+                    threads: Optional[int] = None, hulls=None):
+    """The PreparedGrasp of each row of ``grasps``, in row order, as the thread pool delivers
+    them (an iterator: the caller starts on the first grasps while Qhull runs on the next).
+
+    The arguments are checked at once, before the first grasp is prepared.
+    """
     _check_object(obj)
     W64 = wrench_table(obj, contact)
     g = _check_grasps(obj, grasps)
@@ -210,6 +229,9 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
                 return ids, exc, time.perf_counter() - t0
         return ids, hull, time.perf_counter() - t0
 
+    def qhull_chunk(items):
+        return [qhull_of(a) for a in items]
+
     def finish(ids, hull, seconds):
         # eps and zones: short numpy steps that hold the GIL, done by the calling thread while
         # the pool runs Qhull on the next grasps (on 256 cup grasps, 2 threads: 1.26-1.29
@@ -227,11 +249,20 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     threads = _threads(threads)
     if all(h is not None for h in hulls):
         threads = 1  # no Qhull left to run: the rest is short numpy work that threads only slow down
-    if threads == 1 or len(g) < 4:
-        return [finish(*qhull_of(a)) for a in zip(g, hulls, valid)]
-    with ThreadPoolExecutor(threads) as pool:
-        return [finish(*r) for r in pool.map(qhull_of, zip(g, hulls, valid),
-                                             chunksize=max(1, len(g) // (4 * threads)))]
+    items = list(zip(g, hulls, valid))
+
+    def stream():
+        if threads == 1 or len(items) < 4:
+            for a in items:
+                yield finish(*qhull_of(a))
+            return
+        c = max(1, min(POOL_CHUNK, len(items) // (4 * threads)))
+        with ThreadPoolExecutor(threads) as pool:
+            for chunk in pool.map(qhull_chunk, [items[i:i + c] for i in range(0, len(items), c)]):
+                for r in chunk:
+                    yield finish(*r)
+
+    return stream()
 
 
 def _threads(threads) -> int:
@@ -262,15 +293,20 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
       obj, contact, tws, test, explore, strategy: as :func:`icr_jax.compute_icr`.
       grasps: (B, N) vertex ids, one grasp per row.
       batch_size: grasps per kernel call; the last call is padded.  Lowered automatically so
-        that the per-call (grasps x fingers x vertices) masks stay under 2^26 entries on big meshes.
+        that the per-call (grasps x fingers x vertices) masks stay under 2^26 entries on big meshes,
+        and to NATIVE_BATCH (32) for the native kernel, whose calls start as soon as that many
+        grasps are prepared (and, on small meshes, take a quarter of that near the end of the
+        batch, so that the last call, which nothing overlaps, is short).
       threads: host threads for Qhull (default: the CPUs available, at most 8).
       chunk: vertices per finger tested per growth step.
       lanes: finger problems grown side by side in the lane kernel (growth.grow_many).  16 (with
         chunk 8): on 128 cup grasps 15-20% less kernel time than 8 lanes, about as fast as 24 or 32.
       throw: raise the first non-OK grasp's ICRError instead of reporting it.
       dtype: device dtype (float32 default, or float64); the regions are the same either way.
-      devices: JAX devices to spread the finger problems over (default: all local devices;
-        e.g. several GPUs, or CPU devices made with XLA_FLAGS=--xla_force_host_platform_device_count).
+      devices: JAX devices to spread the finger problems over (default: all local devices,
+        e.g. several GPUs, or CPU devices made with XLA_FLAGS=--xla_force_host_platform_device_count;
+        but one for the native kernel, which runs one problem at a time: a second CPU device
+        only added its own thread's overhead, and the host preparation beside it needs the cores).
       hulls: the grasps' hulls if already computed (``random_grasps(..., return_hulls=True)`` or
         ``icr.grasp_wrench_space``): one GraspWrenchSpace or None per grasp; Qhull then runs only
         for the None entries, so several tests on the same grasps pay for the hulls once.  Each
@@ -312,52 +348,57 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         strategy = "frontier" if explore == "connected" else "dense"
     native = _native_kernel(kernel, test, explore, strategy)
     dtype = float_dtype(dtype)
+    g = _check_grasps(obj, grasps)
+    B, N = g.shape
+    S = obj.num_points
+    W64 = wrench_table(obj, contact)
     t0 = time.perf_counter()
     if prepared is not None:
         if hulls is not None:
             raise InvalidOptionError("give hulls or prepared, not both")
-        preps = _check_prepared(obj, prepared, wrench_table(obj, contact), _check_grasps(obj, grasps), tws)
+        stream = iter(_check_prepared(obj, prepared, W64, g, tws))
     else:
-        preps = prepare_batch(obj, grasps, contact, tws, threads, hulls)
-    t_hull = time.perf_counter() - t0
-    if throw:
-        for p in preps:
-            if p.status != Status.OK:
-                raise_for(p)
-    B = len(preps)
-    N = _check_grasps(obj, grasps).shape[1]
-    S = obj.num_points
+        stream = _prepare_stream(obj, g, contact, tws, threads, hulls)
+    if devices is None:
+        # the native kernel runs one problem at a time: a second CPU device only adds its own
+        # thread's overhead (128 cup grasps: 0.68-0.76 against 0.47-0.50 ms of CPU per grasp,
+        # no less wall time), and the host preparation it runs beside needs the cores
+        devices = 1 if native else jax.local_device_count()
+    if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
+        raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
     masks = np.zeros((B, N, S), bool)
     n_host = np.zeros(B, np.int64)
     n_lp = np.zeros(B, np.int64)
     Wd, nbd, wscale = device_tables(obj, contact, dtype)
-    W64 = wrench_table(obj, contact)
-
-    # bucket by (Z, R) capacity: one compiled kernel per bucket shape
-    groups: dict = {}
-    for i, p in enumerate(preps):
-        if p.status == Status.OK:
-            Z, R = p.zones.capacity
-            groups.setdefault((Z, r_min if r_min and p.zones.rows <= r_min else R), []).append(i)
-    if devices is None:
-        devices = jax.local_device_count()
-    if not (isinstance(devices, (int, np.integer)) and 1 <= devices <= jax.local_device_count()):
-        raise InvalidOptionError(f"devices must be an integer in 1..{jax.local_device_count()}, got {devices!r}")
     runner = _Runner(test, explore, strategy, Wd, nbd, S, N, dtype, lanes, chunk, int(devices),
                      (obj.indptr, obj.indices), native)
     # per call the kernel holds (batch_size * N, S) masks and overrides: bound them
     batch_size = max(1, min(int(batch_size), (1 << 26) // (N * (S + 1))))
-    F = -(-batch_size * N // runner.devices) * runner.devices
-    K = W64.shape[2]
-    compiled = {k[3:7] for k in _seen_shapes if k[:3] == (test, explore, strategy)}
-    for (Z, R), idx in sorted(plan_capacities(groups, lambda z, r: (F, z, r, K) in compiled).items()):
-        bs = _group_batch_size(len(idx), batch_size, N, S)
-        for s0 in range(0, len(idx), bs):
-            sub = idx[s0:s0 + bs]
-            ok, stats = runner.run([preps[i] for i in sub], bs, W64, wscale, R)
-            masks[sub] = ok
-            n_host[sub] += stats["host_decisions"]
-            n_lp[sub] += stats["lp_solves"]
+    if native:
+        batch_size = min(batch_size, NATIVE_BATCH)
+    preps: list = []
+    sizes = np.zeros((B, N), np.int64)
+    plan = _Schedule(runner, preps, W64, wscale, batch_size, r_min, masks, sizes, n_host, n_lp)
+    # the kernels run in a thread of their own while the host prepares the next grasps (XLA
+    # releases the GIL): grasps go to a kernel call as soon as enough of one capacity are ready
+    with ThreadPoolExecutor(1, thread_name_prefix="icr_jax-kernel") as device:
+        plan.device = device
+        try:
+            for p in stream:
+                preps.append(p)
+                if p.status == Status.OK:
+                    plan.add(len(preps) - 1, B - len(preps))
+                elif throw:
+                    raise_for(p)
+            t_hull = time.perf_counter() - t0
+            plan.finish()
+        except BaseException:
+            plan.cancel()
+            if hasattr(stream, "close"):
+                stream.close()   # stops the Qhull pool (its queued grasps are cancelled)
+            raise
+    if len(preps) != B:  # pragma: no cover - the stream yields one per row
+        raise RuntimeError(f"prepared {len(preps)} of {B} grasps")
     t_kernel, t_host, t_compile = runner.t_kernel, runner.t_host, runner.t_compile
 
     status = np.array([int(p.status) for p in preps], np.int8)
@@ -367,7 +408,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
               "total": time.perf_counter() - t_start}
     return BatchResult(
         grasps=np.stack([p.grasp for p in preps]) if B else np.zeros((0, N), np.int64),
-        status=status, masks=masks, sizes=masks.sum(axis=2).astype(np.int64),
+        status=status, masks=masks, sizes=sizes,
         insphere_radius=np.array([p.gws.insphere_radius if p.gws is not None else np.nan for p in preps]),
         tws_radius=np.array([p.tws_radius for p in preps]),
         qhull_options=[p.gws.qhull_options if p.gws is not None else "" for p in preps],
@@ -452,6 +493,109 @@ def plan_capacities(groups: dict, is_compiled=lambda z, r: False, compile_s: flo
     return out
 
 
+# grasps per call of the native kernel: it runs one problem at a time, so small calls cost
+# little, and they let the first kernels start early while the host prepares the rest
+NATIVE_BATCH = 32
+
+
+class _Schedule:
+    """Which kernel calls the prepared OK grasps go to, decided as they arrive.
+
+    Lane kernel (its time grows with the zone capacity): one group per (Z, R) capacity bucket;
+    a call as soon as a group holds ``batch_size`` grasps; at the end the partial groups are
+    merged upwards where a compile would cost more than the padding (plan_capacities) and run.
+    Native kernel (it reads only the real rows of each zone, so a larger capacity costs memory,
+    not time): one group per Z; each call at the smallest capacity already compiled (or planned
+    in this batch) that holds its grasps, else at their largest bucket.
+
+    The calls run on ``device``, a one-thread executor, in the order planned; masks and counts
+    are written in place.  Which grasps share a call depends only on the order of the grasps
+    and their capacities, never on timing, so the compiled shapes are the same in every run.
+    """
+
+    def __init__(self, runner, preps, W64, wscale, batch_size, r_min, masks, sizes, n_host, n_lp):
+        self.runner, self.preps, self.W64, self.wscale = runner, preps, W64, wscale
+        self.batch_size, self.r_min = batch_size, r_min
+        self.masks, self.sizes, self.n_host, self.n_lp = masks, sizes, n_host, n_lp
+        self.groups: dict = {}
+        self.planned: set = set()     # (F, Z, R) of the calls submitted
+        self.futures: list = []
+        self.device = None
+
+    def _F(self, bs):
+        D = self.runner.devices
+        return -(-bs * self.runner.N // D) * D
+
+    def _compiled(self, F) -> set:
+        """(Z, R) of the kernel shapes with F problems compiled before or planned in this batch."""
+        r = self.runner
+        seen = _seen_shapes.copy()   # copy(): atomic, while the device thread may add to the set
+        return ({(k[4], k[5]) for k in seen if k[:4] == (r.test, r.explore, r.strategy, F) and k[-1] == r.native}
+                | {(z, R) for f, z, R in self.planned if f == F})
+
+    def _key(self, i):
+        z = self.preps[i].zones
+        Z, R = z.capacity
+        return Z, (self.r_min if self.r_min and z.rows <= self.r_min else R)
+
+    def _native_capacity(self, Z, idx, bs):
+        need = max(self._key(i)[1] for i in idx)
+        fit = sorted(R for z, R in self._compiled(self._F(bs)) if z == Z and R >= need)
+        return fit[0] if fit else need
+
+    def add(self, i, remaining: int = 0):
+        """Grasp i is prepared (and OK); ``remaining``: grasps still to be prepared after it."""
+        Z, R = self._key(i)
+        gk = (Z, None) if self.runner.native else (Z, R)
+        grp = self.groups.setdefault(gk, [])
+        grp.append(i)
+        full = self.batch_size
+        if (self.runner.native and remaining < self.batch_size
+                and self.batch_size * self.runner.N * (self.runner.S + 1) <= PAD_ENTRIES):
+            # near the end of the batch, smaller calls (same shape, padded: cheap for this
+            # kernel where the mesh is small), so that the last one, which nothing overlaps,
+            # is short
+            full = max(1, self.batch_size // 4)
+        if len(grp) >= full:
+            del self.groups[gk]
+            self._submit(grp, self.batch_size, self._native_capacity(Z, grp, self.batch_size)
+                         if self.runner.native else R)
+
+    def finish(self):
+        """Run what is left in the groups and wait for every call (a call's error is raised here)."""
+        N, S = self.runner.N, self.runner.S
+        if self.runner.native:
+            for (Z, _), idx in sorted(self.groups.items()):
+                bs = _group_batch_size(len(idx), self.batch_size, N, S)
+                for s0 in range(0, len(idx), bs):
+                    sub = idx[s0:s0 + bs]
+                    self._submit(sub, bs, self._native_capacity(Z, sub, bs))
+        else:
+            compiled = self._compiled(self._F(self.batch_size))
+            for (Z, R), idx in sorted(plan_capacities(self.groups, lambda z, r: (z, r) in compiled).items()):
+                bs = _group_batch_size(len(idx), self.batch_size, N, S)
+                for s0 in range(0, len(idx), bs):
+                    self._submit(idx[s0:s0 + bs], bs, R)
+        self.groups = {}
+        for f in self.futures:
+            f.result()
+
+    def cancel(self):
+        for f in self.futures:
+            f.cancel()
+
+    def _submit(self, idx, bs, R):
+        self.planned.add((self._F(bs), self._key(idx[0])[0], R))
+        self.futures.append(self.device.submit(self._run, list(idx), bs, R))
+
+    def _run(self, idx, bs, R):
+        ok, stats = self.runner.run([self.preps[i] for i in idx], bs, self.W64, self.wscale, R)
+        self.masks[idx] = ok
+        self.sizes[idx] = ok.sum(axis=2)     # here, beside the next grasps' preparation
+        self.n_host[idx] += stats["host_decisions"]
+        self.n_lp[idx] += stats["lp_solves"]
+
+
 @lru_cache(maxsize=None)
 def _pmapped_native(queue_capacity):
     """grow_native mapped over devices (as _pmapped_grow)."""
@@ -478,6 +622,8 @@ class _Runner:
         self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
         self.lanes, self.chunk, self.devices = lanes, chunk, devices
         self.Q = min(S, 2048)
+        # host buffers reused by every call of a shape: (F, Z, R) -> ZoneTable, (F, S) -> overrides
+        self._buffers: dict = {}
         self.t_kernel = self.t_host = self.t_compile = 0.0
 
     def _kernel(self, seeds, A, e, overrides, band, optimistic=True):
@@ -485,11 +631,27 @@ class _Runner:
         shape = A.facets.shape if isinstance(A, ZoneTable) else A.shape
         key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk, self.native)
         t0 = time.perf_counter()
-        if self.frontier:
+        if self.frontier and self.native and self.devices <= 1:
+            while True:
+                # numpy arguments straight to the jitted kernel (jit's own transfer of them is the
+                # cheapest; the zone table and overrides are aligned for XLA to use in place), and
+                # one packed result back
+                code = np.asarray(_growth._grow_native_packed(
+                    self.Wd, self.nbd, seeds, A, overrides, band, np.bool_(optimistic), queue_capacity=self.Q,
+                    key_rows=_growth.NATIVE_KEY_ROWS, row_chunk=_growth.NATIVE_ROW_CHUNK))
+                if not np.any(code[:, self.S]):
+                    bits = code[:, :self.S]
+                    ok, und = (bits & 1).view(bool), (bits >> 1).view(bool)
+                    break
+                self.Q = min(4 * self.Q, self.S)  # a queue never holds more than S ids
+                key = key[:-4] + (self.Q, self.lanes, self.chunk, self.native)
+        elif self.frontier:
             while True:
                 g = self._grow(seeds, A, overrides, band, optimistic)
-                if not bool(np.any(g.overflow)):
-                    ok, und = np.array(g.member), np.array(g.undecided)
+                # one transfer for the three results (each np.array() waits and copies alone)
+                ok, und, overflow = jax.device_get((g.member, g.undecided, g.overflow))
+                if not np.any(overflow):
+                    ok, und = np.array(ok), np.array(und)   # writable host copies
                     break
                 self.Q = min(4 * self.Q, self.S)  # a queue never holds more than S ids
                 key = key[:-4] + (self.Q, self.lanes, self.chunk, self.native)
@@ -506,13 +668,11 @@ class _Runner:
         return ok, und
 
     def _grow(self, seeds, table, overrides, band, optimistic):
-        """One frontier run; ``table`` is the sub-batch's ZoneTable (on the device)."""
-        seeds, overrides = jnp.asarray(seeds), jnp.asarray(overrides)
+        """One frontier run of the lane kernel, or of the native one on several devices;
+        ``table`` is the sub-batch's ZoneTable."""
         D = self.devices
+        seeds, overrides = jnp.asarray(seeds), jnp.asarray(overrides)
         if self.native:
-            if D <= 1:
-                return _growth.grow_native(self.Wd, self.nbd, seeds, table, overrides, band, optimistic,
-                                           queue_capacity=self.Q)
 
             def split(a):
                 return a.reshape((D, a.shape[0] // D) + a.shape[1:])
@@ -547,14 +707,18 @@ class _Runner:
         preps = [p._replace(zones=p.zones.trimmed(R)) for p in preps]
         K = preps[0].zones.normals.shape[-1]
         seeds = np.full(F, S, np.int32)
-        band = np.zeros(F)
+        band = np.zeros(F, self.dtype)
         for j, p in enumerate(preps):
             seeds[j * N:(j + 1) * N] = p.grasp
             band[j * N:(j + 1) * N] = decision_band(self.dtype, wscale, p.eps)
         if self.frontier:
             # the growth kernel gathers a lane's zones from facet ids when the lane takes a
             # problem: a third of the data of the padded zones to send
-            A, e = zone_table([p.zones for p in preps], F, Z, R, self.dtype), None
+            # (packed into this runner's buffers of the shape: fresh ones cost page faults, and
+            # the calls run one after the other, each done with its table when it returns)
+            A = zone_table([p.zones for p in preps], F, Z, R, self.dtype, self._buffers.get((F, Z, R)))
+            self._buffers[(F, Z, R)] = A
+            e = None
         else:
             # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
             A = np.zeros((F, Z, R, K), self.dtype)
@@ -562,20 +726,30 @@ class _Runner:
             for j, p in enumerate(preps):
                 r = p.zones.capacity[1]
                 p.zones.gather(self.dtype, A[j * N:(j + 1) * N, :, :r], e[j * N:(j + 1) * N, :, :r])
-        overrides = np.zeros((F, S + 1), np.int8)
+        overrides = self._buffers.get((F, S))
+        if overrides is None:
+            overrides = self._buffers[(F, S)] = host_buffer((F, S + 1), np.int8, 0)
+        else:
+            overrides.fill(0)
         host = np.zeros(b, np.int64)
         lp = np.zeros(b, np.int64)
         run = np.zeros(F, bool)
         run[:b * N] = True
-        ok = np.zeros((F, S), bool)
+        ok = None
         for attempt in range(MAX_RUNS):
             # only problems with open decisions run again; the others keep their masks
-            if attempt == 0:  # to the device once per sub-batch, not once per rerun
-                (A, e), band = jax.device_put((A, e)), jnp.asarray(band, self.dtype)
+            if attempt == 0 and not self.frontier:
+                # to the device once per sub-batch, not once per rerun.  (The frontier kernels
+                # take the zone table as it is: it is aligned for XLA to use in place, and a
+                # jitted call takes numpy arrays for a fraction of device_put's cost.)
+                A, e = jax.device_put((A, e))
             new_ok, und = self._kernel(np.where(run, seeds, S).astype(np.int32), A, e, overrides, band,
                                        optimistic=attempt >= PESSIMISTIC_RUNS)
-            ok[run] = new_ok[run]
-            und[~run] = False
+            if attempt == 0:   # every problem ran
+                ok = new_ok
+            else:
+                ok[run] = new_ok[run]
+                und[~run] = False
             if not und.any():
                 break
             t0 = time.perf_counter()

@@ -1,0 +1,202 @@
+"""The streamed batch (kernels beside the host preparation) and its host-side fast paths.
+
+* ``compute_icr_batch`` runs kernel calls while the pool prepares the next grasps: the regions
+  equal those of ``compute_icr`` and of the plain lane kernel whatever the order of OK and
+  failing grasps; the calls it plans depend only on the grasps (a second run compiles nothing
+  and plans the same shapes); ``throw=True`` still raises the first failing grasp's error.
+* ``zones.search_zones`` (one stable sort, per-point offsets) builds exactly the zones of the
+  per-pair construction ``zones._incidence`` (kept for ``zone_lists``), on several models and
+  contact models.
+* ``zones.zone_table(..., out=)`` packs into reused buffers what a fresh table holds, wherever
+  the kernels read; ``zones.host_buffer`` is aligned and filled.
+* ``SearchZones.finger_real`` gives ``decide_host`` the decisions of the full ``finger``.
+* ``gws.grasp_wrench_space`` checks the rank only where it can matter: flat point sets still
+  raise HullError naming the span.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import icr_jax as icr
+from icr_jax import batch as bmod
+from icr_jax import gws as gmod
+from icr_jax import zones as zmod
+from icr_jax.inclusion import decide_host
+from icr_jax.tws import epsilon
+from icr_jax.wrenches import wrench_table
+from icr_jax.xla_flags import native_loops
+
+from conftest import icr_obj
+
+TWS = icr.InsphereTWS(0.75)
+SETTINGS = dict(derandomize=True, deadline=None, database=None, print_blob=True,
+                suppress_health_check=[HealthCheck.too_slow])
+
+
+def _reference_zones(gws, eps, N):
+    """The zones as the per-pair construction of _incidence places them (the former search_zones)."""
+    fn, zn, slot, fid, count, _ = zmod._incidence(gws, N)
+    Z, R = max(gws.num_columns, 1), zmod.bucket(int(slot.max(initial=0)) + 1)
+    facets = np.full((N, Z, R), -1, np.int32)
+    facets[fn, zn, slot] = fid
+    return facets, count
+
+
+@pytest.mark.parametrize("model,L,centre,N", [("cup", 8, True, 4), ("cup", 6, False, 3), ("Fish_5k", 4, True, 5)])
+def test_search_zones_equal_the_per_pair_construction(model, L, centre, N):
+    obj = icr_obj(model)
+    c = icr.Frictional(mu=0.5, edges=L, centre_wrench=centre)
+    W = wrench_table(obj, c)
+    for g in icr.random_grasps(obj, c, N, 12, seed=1):
+        h = icr.grasp_wrench_space(W[g])
+        e = epsilon(TWS, h.A, h.b)
+        z = zmod.search_zones(h, e, N)
+        facets, count = _reference_zones(h, e, N)
+        np.testing.assert_array_equal(z.facets, facets)
+        np.testing.assert_array_equal(z.count, count)
+        # and with a larger capacity given: the same zones, more padding
+        zc = zmod.search_zones(h, e, N, capacity=(z.capacity[0], z.capacity[1] + 32))
+        np.testing.assert_array_equal(zc.facets[:, :, :z.capacity[1]], z.facets)
+        assert np.all(zc.facets[:, :, z.capacity[1]:] == -1)
+    with pytest.raises(ValueError, match="capacity"):
+        zmod.search_zones(h, e, N, capacity=(z.capacity[0], 1))
+
+
+def test_host_buffer_is_aligned_and_filled():
+    for shape, dtype, fill in (((3, 5), np.float32, 2.5), (7, np.int32, -1), ((2, 3, 4), np.int8, 0), (0, np.float64, 1)):
+        a = zmod.host_buffer(shape, dtype, fill)
+        assert a.size == 0 or a.ctypes.data % zmod.HOST_ALIGN == 0   # (an empty one has no data)
+        assert a.dtype == np.dtype(dtype) and a.shape == ((shape,) if isinstance(shape, int) else shape)
+        assert np.all(a == fill) and a.flags.writeable and a.flags.c_contiguous
+
+
+def test_zone_table_reused_buffers_match_a_fresh_table():
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=8)
+    W = wrench_table(obj, c)
+    zs = []
+    for g in icr.random_grasps(obj, c, 4, 5, seed=2):
+        h = icr.grasp_wrench_space(W[g])
+        zs.append(zmod.search_zones(h, epsilon(TWS, h.A, h.b), 4))
+    Z = max(z.capacity[0] for z in zs)
+    R = max(z.capacity[1] for z in zs) + 32          # every grasp padded: the partial-copy path
+    F = 4 * 4
+    first = zmod.zone_table(zs[:4], F, Z, R, np.float32)
+    for batch in (zs[1:2], zs[2:5]):
+        fresh = zmod.zone_table(batch, F, Z, R, np.float32)
+        reused = zmod.zone_table(batch, F, Z, R, np.float32, out=first)
+        assert reused.facets is first.facets           # packed in place
+        np.testing.assert_array_equal(reused.facets, fresh.facets)
+        np.testing.assert_array_equal(reused.base, fresh.base)
+        # the rows the kernels read: every facet id's row (id + base) and the padding row
+        used = np.unique(np.where(fresh.facets >= 0, fresh.facets + fresh.base[:, None, None], -1))
+        used = np.append(used[used >= 0], fresh.normals.shape[0] - 1)
+        np.testing.assert_array_equal(reused.normals[used], fresh.normals[used])
+        np.testing.assert_array_equal(reused.offsets[used], fresh.offsets[used])
+        assert reused.offsets[-1] == zmod.PAD and not reused.normals[-1].any()
+    with pytest.raises(ValueError, match="out"):
+        zmod.zone_table(zs[:1], F, Z, R + 32, np.float32, out=first)
+
+
+@settings(max_examples=25, **SETTINGS)
+@given(seed=st.integers(0, 2**31 - 1), mu=st.sampled_from([0.2, 0.5, 0.8]))
+def test_finger_real_decides_as_finger(seed, mu):
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=mu, edges=6)
+    W = wrench_table(obj, c)
+    g = icr.random_grasps(obj, c, 4, 1, seed=seed % 1000)[0]
+    h = icr.grasp_wrench_space(W[g])
+    z = zmod.search_zones(h, epsilon(TWS, h.A, h.b), 4)
+    rng = np.random.default_rng(seed)
+    for n in range(4):
+        A, e = z.finger(n)
+        Ar, er = z.finger_real(n)
+        cnt = int(z.count[n])
+        assert Ar.shape[0] == cnt and Ar.shape[1] <= A.shape[1]
+        np.testing.assert_array_equal(Ar, A[:cnt, :Ar.shape[1]])
+        np.testing.assert_array_equal(er, e[:cnt, :er.shape[1]])
+        assert np.all(e[:cnt, er.shape[1]:] == zmod.PAD)      # nothing real was cut
+        for s in np.append(rng.integers(0, obj.num_points, 12), g[n]):
+            for test in ("primitive", "lp"):
+                assert decide_host(test, A, e, W[s], cnt) == decide_host(test, Ar, er, W[s], cnt)
+
+
+def test_flat_point_sets_still_raise_naming_the_span():
+    obj = icr_obj("cup")
+    W = icr.primitive_wrenches(obj, icr.Frictional(0.5, 8))
+    for pts, span in ((W[[5, 5, 5, 5]], "spanning 3 of 6"), (np.zeros((4, 9, 6)), "spanning 0 of 6")):
+        with pytest.raises(icr.HullError, match=span):
+            icr.grasp_wrench_space(pts)
+    # a joggled (QJ) hull of a flat set is a sliver that Qhull accepts: only the rank check,
+    # run because no facet clears the origin, can refuse it
+    with pytest.raises(icr.HullError, match="spanning 3 of 6"):
+        icr.grasp_wrench_space(W[[5, 5, 5, 5]], attempts=(("QJ Qt", "QJ"),))
+    # a force-closure grasp is never rank-checked, and a full-rank non-force-closure one passes it
+    h = icr.grasp_wrench_space(W[icr.random_grasps(obj, icr.Frictional(0.5, 8), 4, 1, seed=0)[0]])
+    assert h.force_closure
+    gmod._check_rank(h.wrenches, [])
+
+
+def _mixed_rows(obj, c, count, seed):
+    """Force-closure grasps interleaved with rows that fail (repeated id, out of range, not FC)."""
+    g = icr.random_grasps(obj, c, 4, count, seed=seed)
+    bad = [np.array([0, 0, 1, 2]), np.array([1, 2, 3, obj.num_points + 5])]
+    rows = []
+    for i, r in enumerate(g):
+        rows.append(r)
+        if i % 5 == 2:
+            rows.append(bad[(i // 5) % 2])
+    return np.stack(rows)
+
+
+@pytest.mark.parametrize("kernel", ["auto", "lanes"])
+def test_streamed_batch_equals_compute_icr(kernel):
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    rows = _mixed_rows(obj, c, 21, seed=11)
+    # small calls: many of them, planned while the pool still prepares the rest
+    r = icr.compute_icr_batch(obj, rows, contact=c, tws=TWS, batch_size=4, kernel=kernel, threads=2)
+    assert (r.status != 0).sum() == 4 and (r.status == 0).sum() == 21
+    for i, row in enumerate(rows):
+        if r.status[i] != 0:
+            assert not r.masks[i].any() and not r.sizes[i].any()
+            continue
+        one = icr.compute_icr(obj, row, contact=c, tws=TWS)
+        for n in range(4):
+            np.testing.assert_array_equal(r.regions[i][n], one.regions[n])
+        np.testing.assert_array_equal(r.sizes[i], r.masks[i].sum(axis=1))
+    with pytest.raises(icr.InvalidGraspError, match="repeated"):
+        icr.compute_icr_batch(obj, rows, contact=c, tws=TWS, batch_size=4, kernel=kernel, throw=True)
+
+
+@pytest.mark.skipif(not native_loops(), reason="the native kernel needs XLA's loop option (icr_jax.xla_flags)")
+def test_native_schedule_depends_only_on_the_grasps(monkeypatch):
+    """The calls planned (their shapes and grasps) are the same in two runs; the second compiles
+    nothing.  Near the end of the batch the calls are smaller but keep the shape."""
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=8)
+    g = icr.random_grasps(obj, c, 4, 40, seed=6)
+    calls = []
+    real_submit = bmod._Schedule._submit
+
+    def submit(self, idx, bs, R):
+        calls.append((tuple(idx), bs, R))
+        return real_submit(self, idx, bs, R)
+
+    monkeypatch.setattr(bmod._Schedule, "_submit", submit)
+    first = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=16)
+    plan1, calls[:] = list(calls), []
+    second = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=16)
+    assert calls == plan1
+    assert second.timing_s["compile"] == 0.0
+    np.testing.assert_array_equal(first.masks, second.masks)
+    sizes = [len(idx) for idx, _, _ in plan1]
+    # full calls of 16, then (fewer than 16 grasps left to prepare) a call as soon as 4 are ready
+    assert sizes[0] == 16 and max(sizes) == 16 and sizes[-1] <= 4 and len(sizes) >= 4, sizes
+    assert {bs for _, bs, _ in plan1} == {16}                          # one shape throughout
+    assert sorted(i for idx, _, _ in plan1 for i in idx) == list(range(40))
+    lanes = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="lanes")
+    np.testing.assert_array_equal(first.masks, lanes.masks)
