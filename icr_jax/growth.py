@@ -429,38 +429,63 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
             return jnp.any(c[0]) & (c[1] == 0)
 
         def body(c):
-            alive, st, unsure = c
-            m = jnp.argmin(jnp.where(alive, ca, inf))
+            alive, st, unsure, _, _ = c
+            m = jnp.argmin(jnp.where(alive, ca, inf)).astype(jnp.int32)
             mx = column_max(rz, n, lax.dynamic_index_in_dim(w, m, 0, keepdims=False), tf)
-            return alive & (col_ids != m), (mx <= tp).astype(jnp.int32), unsure | ((mx > tp) & (mx <= tf))
+            return (alive & (col_ids != m), (mx <= tp).astype(jnp.int32), unsure | ((mx > tp) & (mx <= tf)),
+                    m, mx)
 
-        _, st, unsure = lax.while_loop(cond, body, (ca <= tf, jnp.int32(n == 0), jnp.bool_(False)))
-        return jnp.where(st == 1, 1, jnp.where(unsure, 3, 2)).astype(jnp.int32)
+        _, st, unsure, m, mx = lax.while_loop(cond, body, (ca <= tf, jnp.int32(n == 0), jnp.bool_(False),
+                                                           jnp.int32(0), -inf))
+        # a passing zone's column and its maximum (-inf for an empty zone): the certificate its
+        # vertex hands to the neighbours it queues
+        return jnp.where(st == 1, 1, jnp.where(unsure, 3, 2)).astype(jnp.int32), m, mx
 
-    def test(s, rows, nrows, tp, tf, first):
+    def test(s, rows, nrows, tp, tf, first, p, pcol, pmx):
         """(1 pass, 2 fail, 3 undecided (the certificates of decide_lanes), the zone that failed
-        or ``first``).  Zone ``first`` goes first, then the others in order; the vertex stops
-        at its first failed zone.  The result does not depend on the order (one failed zone
-        fails the vertex), but the work does: ``first`` is the problem's last failed zone, which
-        on the cup fails the next boundary vertex often enough to leave 1.9 instead of 3.0
-        passing zones tested before a failing vertex's failed one."""
+        or ``first``, and the (Z,) columns and maxima that certify a pass).
+
+        Zone ``first`` goes first, then the others in order; the vertex stops at its first
+        failed zone.  The result does not depend on the order (one failed zone fails the
+        vertex), but the work does: ``first`` is the problem's last failed zone, which on the cup
+        fails the next boundary vertex often enough to leave 1.9 instead of 3.0 passing zones
+        tested before a failing vertex's failed one.
+
+        ``p`` is the vertex that queued s, ``pcol``/``pmx`` (Z,) its passing columns and their
+        maxima (+inf where it has none).  Facet normals are unit vectors, so a . w_s + e <=
+        a . w_p + e + |w_s - w_p| on every row: where p's maximum plus that distance is at most
+        4 bands below 0, s's own maximum for that column, as computed here, is at most -band (the
+        band bounds a computed value's error), so the zone passes exactly as its scan would
+        find, and the scan is skipped (a third of the passing vertices' zones on the cup).  The
+        bound is what s then hands on: every value handed on is within a band above the truth.
+        """
         w = lax.dynamic_index_in_dim(Wa, s, 0, keepdims=False)                         # (M, K+1)
+        wp = lax.dynamic_index_in_dim(Wa, p, 0, keepdims=False)
 
         def zcond(c):
             return (c[0] < Z) & (c[1] != 2)
 
         def zbody(c):
-            i, res, _ = c
+            i, res, _, cols, mxs = c
             z = jnp.where(i == 0, first, jnp.where(i <= first, i - 1, i))
-            r = zone_result(lax.dynamic_index_in_dim(rows, z, 0, keepdims=False), nrows[z], w, tp, tf)
-            # a failed zone fails the vertex; an open one leaves it open unless a later one fails
-            return i + 1, jnp.where(r == 1, res, r), z
+            j = pcol[z]
+            d = jnp.sqrt(jnp.sum(jnp.square(lax.dynamic_index_in_dim(w, j, 0, keepdims=False)
+                                            - lax.dynamic_index_in_dim(wp, j, 0, keepdims=False))))
+            bound = pmx[z] + d
 
-        _, res, z = lax.while_loop(zcond, zbody, (jnp.int32(0), jnp.int32(1), first))
-        return res, jnp.where(res == 2, z, first)
+            def scan():
+                return zone_result(lax.dynamic_index_in_dim(rows, z, 0, keepdims=False), nrows[z], w, tp, tf)
+
+            r, m, mx = lax.cond(bound <= 4 * tp, lambda: (jnp.int32(1), j, bound), scan)
+            # a failed zone fails the vertex; an open one leaves it open unless a later one fails
+            return i + 1, jnp.where(r == 1, res, r), z, _dus(cols, m, z), _dus(mxs, jnp.where(r == 1, mx, inf), z)
+
+        _, res, z, cols, mxs = lax.while_loop(zcond, zbody, (jnp.int32(0), jnp.int32(1), first,
+                                                             jnp.zeros((Z,), jnp.int32), jnp.full((Z,), inf)))
+        return res, jnp.where(res == 2, z, first), cols, mxs
 
     def problem(f, c):
-        member, und, stamp, overflow, steps, rows_buf = c
+        member, und, stamp, overflow, steps, rows_buf, ccol, cmx = c
         seed = seeds[f]
         f1 = f + 1
         tp, tf = -band[f], band[f]
@@ -483,8 +508,14 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         stamp = _dus(stamp, f1, seed)
         member = _dus(member, True, f, seed)
         queue = jnp.full((Q + 1,), S, jnp.int32)       # slot Q: where entries that do not fit go
+        parq = jnp.full((Q + 1,), S, jnp.int32)        # the vertex that queued each entry
+        # the certificates (passing columns, maxima) each tested vertex hands on, (S+1, Z); rows
+        # of earlier problems are stale, but every row is written before it is read: a vertex
+        # is read only as the parent of what it queued, after its own test (the seed, queued
+        # untested, and untested vertices hand on none: +inf)
+        cmx = lax.dynamic_update_slice(cmx, jnp.full((1, Z), inf), (seed, jnp.int32(0)))
 
-        def push(s, ok, queue, tail, stamp, ovf):
+        def push(s, ok, queue, parq, tail, stamp, ovf):
             # the not-yet-seen neighbours of s, in table order, if ok.  The stamps are read in
             # one gather before any is written (a row's neighbours are distinct), and the D
             # writes are unrolled, masked rather than under a lax.cond, and do not read the
@@ -498,33 +529,41 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
             for d in range(D):
                 stamp = _dus(stamp, f1, jnp.where(new[d], nb[d], S))
                 queue = _dus(queue, nb[d], jnp.where(fits[d], pos[d], Q))
-            return queue, tail + jnp.sum(fits, dtype=jnp.int32), stamp, ovf | jnp.any(new & ~fits)
+                parq = _dus(parq, s, jnp.where(fits[d], pos[d], Q))
+            return queue, parq, tail + jnp.sum(fits, dtype=jnp.int32), stamp, ovf | jnp.any(new & ~fits)
 
-        queue, tail, stamp, ovf = push(seed, True, queue, jnp.int32(0), stamp, seed >= S)
-
-        def vcond(c):
-            return (c[1] < c[2]) & ~c[4]
+        queue, parq, tail, stamp, ovf = push(seed, True, queue, parq, jnp.int32(0), stamp, seed >= S)
 
         def vbody(c):
-            queue, head, tail, stamp, ovf, member, und, steps, first = c
+            queue, parq, head, tail, stamp, ovf, member, und, steps, first, ccol, cmx = c
             s = queue[head]
+            p = parq[head]
             o = overrides[f, s]
-            r, first = lax.cond(o == UNKNOWN, lambda: test(s, rows, nrows, tp, tf, first),
-                                lambda: (jnp.int32(1), first))
+            pcol = lax.dynamic_index_in_dim(ccol, p, 0, keepdims=False)
+            pmx = lax.dynamic_index_in_dim(cmx, p, 0, keepdims=False)
+            r, first, cols, mxs = lax.cond(o == UNKNOWN, lambda: test(s, rows, nrows, tp, tf, first, p, pcol, pmx),
+                                           lambda: (jnp.int32(1), first, pcol, jnp.full((Z,), inf)))
+            mxs = jnp.where(r == 1, mxs, inf)
+            ccol = lax.dynamic_update_slice(ccol, cols[None], (s, jnp.int32(0)))
+            cmx = lax.dynamic_update_slice(cmx, mxs[None], (s, jnp.int32(0)))
             passes, decided = r == 1, r != 3
             guess = jnp.where(optimistic, passes | ~decided, passes)
             ok = jnp.where(o == PASS, True, jnp.where(o == FAIL, False, guess))
             member = _dus(member, ok, f, s)
             und = _dus(und, ~decided & (o == UNKNOWN), f, s)
-            queue, tail, stamp, ovf = push(s, ok, queue, tail, stamp, ovf)
-            return queue, head + 1, tail, stamp, ovf, member, und, steps + 1, first
+            queue, parq, tail, stamp, ovf = push(s, ok, queue, parq, tail, stamp, ovf)
+            return queue, parq, head + 1, tail, stamp, ovf, member, und, steps + 1, first, ccol, cmx
 
-        out = lax.while_loop(vcond, vbody, (queue, jnp.int32(0), tail, stamp, ovf, member, und, steps,
-                                            jnp.int32(0)))
-        _, _, _, stamp, ovf, member, und, steps, _ = out
-        return member, und, stamp, _dus(overflow, ovf & (seed < S), f), steps, rows
+        def vcond(c):
+            return (c[2] < c[3]) & ~c[5]
+
+        out = lax.while_loop(vcond, vbody, (queue, parq, jnp.int32(0), tail, stamp, ovf, member, und, steps,
+                                            jnp.int32(0), ccol, cmx))
+        _, _, _, _, stamp, ovf, member, und, steps, _, ccol, cmx = out
+        return member, und, stamp, _dus(overflow, ovf & (seed < S), f), steps, rows, ccol, cmx
 
     init = (jnp.zeros((F, S + 1), bool), jnp.zeros((F, S + 1), bool), jnp.zeros((S + 1,), jnp.int32),
-            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, rows_all.shape[1], R), dt))
-    member, und, _, overflow, steps, _ = lax.fori_loop(jnp.int32(0), jnp.int32(F), problem, init)
+            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, rows_all.shape[1], R), dt),
+            jnp.zeros((S + 1, Z), jnp.int32), jnp.full((S + 1, Z), inf))
+    member, und, _, overflow, steps, _, _, _ = lax.fori_loop(jnp.int32(0), jnp.int32(F), problem, init)
     return Growth(member[:, :S], und[:, :S], overflow, steps)
