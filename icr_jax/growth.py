@@ -456,8 +456,8 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         a . w_p + e + |w_s - w_p| on every row: where p's maximum plus that distance is at most
         4 bands below 0, s's own maximum for that column, as computed here, is at most -band (the
         band bounds a computed value's error), so the zone passes exactly as its scan would
-        find, and the scan is skipped (a third of the passing vertices' zones on the cup).  The
-        bound is what s then hands on: every value handed on is within a band above the truth.
+        find, and the scan is skipped (in a float64 simulation of 20 cup grasps: 32% of the
+        passing vertices' zones).  The bound is what s then hands on.
         """
         w = lax.dynamic_index_in_dim(Wa, s, 0, keepdims=False)                         # (M, K+1)
         wp = lax.dynamic_index_in_dim(Wa, p, 0, keepdims=False)
@@ -476,7 +476,10 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
             def scan():
                 return zone_result(lax.dynamic_index_in_dim(rows, z, 0, keepdims=False), nrows[z], w, tp, tf)
 
-            r, m, mx = lax.cond(bound <= 4 * tp, lambda: (jnp.int32(1), j, bound), scan)
+            # handed on with an eighth of a band added: more than the rounding of the sum and
+            # the distance (a few ulps of the values' scale; the band is 64), so the handed-on
+            # values stay within a band above the truth along any chain of skips
+            r, m, mx = lax.cond(bound <= 4 * tp, lambda: (jnp.int32(1), j, bound - tp / 8), scan)
             # a failed zone fails the vertex; an open one leaves it open unless a later one fails
             return i + 1, jnp.where(r == 1, res, r), z, _dus(cols, m, z), _dus(mxs, jnp.where(r == 1, mx, inf), z)
 
