@@ -2,11 +2,12 @@
 
 On a CPU, XLA runs one device's growth kernel largely on one thread: the kernel is a loop of
 small steps that its intra-op thread pool does not split.  ``compute_icr_batch`` spreads the
-finger problems over all local devices (``devices=None``), so with the CPU split into one
-device per core (``XLA_FLAGS=--xla_force_host_platform_device_count=N``) both cores of the
-2-core machine run kernels (measured on 512 cup grasps, mu 0.5, L 8 + centre, hulls given:
-LP 5.6 -> 3.7 ms per grasp, primitive 1.8 -> 1.65 ms).  Regions do not depend on it (the
-sharded path is tested against the single-device one).
+finger problems of the lane kernel (the LP test) over all local devices (``devices=None``), so
+with the CPU split into one device per core (``XLA_FLAGS=--xla_force_host_platform_device_count=N``)
+both cores of the 2-core machine run kernels (measured on 512 cup grasps, mu 0.5, L 8 + centre,
+hulls given: LP 5.6 -> 3.7 ms per grasp).  The primitive test's native kernel uses one device
+by default (its calls run beside the Qhull pool; a second device only added overhead).
+Regions do not depend on it (the sharded path is tested against the single-device one).
 
 Users get the same by exporting that flag before starting Python (``icr-jax sweep`` sets it
 itself); the scripts do it for themselves unless ``--host-devices 1`` is given or XLA_FLAGS

@@ -279,8 +279,8 @@ def markdown(res):
         "TWS = InsphereTWS(0.75), connected growth (BFS), float32 device decisions re-decided in float64.",
         "",
         f"Machine: {m.get('cpu_model', '')}, {m['cpus_available']} CPUs, {m['platform']}, jax {m['jax']} "
-        f"({m['jax_backend']}, {len(m.get('jax_devices', []))} JAX device(s): the batches are sharded over "
-        f"them, see bench/host_devices.py); shared with other developers during the run, so times are noisy. "
+        f"({m['jax_backend']}, {len(m.get('jax_devices', []))} JAX device(s): the LP batches are sharded over "
+        f"them, see bench/host_devices.py; the primitive test's native kernel uses one); shared with other developers during the run, so times are noisy. "
         "Paper: Matlab, GLPK and Qhull on a Core 2 Duo 2.9 GHz.",
         "",
         "Times per grasp: ours = (the cell's zone building, done once for both tests and counted in each) + "

@@ -320,14 +320,16 @@ def connected_component(ok, nbr, seeds):
 # first failed zone, a zone at its first satisfying column), i.e. the reference library's scalar
 # BFS.  Its decisions are the lane kernel's (the same certificates, band and overrides), so the
 # host re-decisions and reruns are unchanged.  Without the hoisting it runs body operation by
-# operation like any XLA loop (on 64 cup grasps, one device: 0.71-0.73 ms of CPU per grasp,
-# against 0.33-0.49 hoisted and 0.94-0.95 for the lane kernel, which has the lower wall time
-# there), so callers choose it by default only where ``xla_flags.native_loops()`` holds.
+# operation like any XLA loop (on 64 cup grasps, one device, at c405541: 0.71-0.73 ms of CPU per
+# grasp, against 0.33-0.49 hoisted and 0.94-0.95 for the lane kernel, which has the lower wall
+# time there), so callers choose it by default only where ``xla_flags.native_loops()`` holds.
 
 
 # key rows per zone (every column is tested on them first, to order the columns and drop the
 # ones that fail there) and rows per step of a column's scan; 16 and 16 were the fastest of
-# (4..32) x (8..32) on 64 cup grasps (L 8, mu 0.5): 0.34 ms per grasp, 32 and 32 0.39
+# (4..32) x (8..32) on 64 cup grasps (L 8, mu 0.5): 0.34 ms per grasp, 32 and 32 0.39 (c405541).
+# With the rows stored transposed (17bc298), the medians of 7 calls: 16/16 0.21, 16/32 0.25,
+# 32/32 0.22, 32/16 0.22, 8/16 0.24, 8/8 0.33 ms per grasp
 NATIVE_KEY_ROWS = 16
 NATIVE_ROW_CHUNK = 16
 

@@ -8,9 +8,9 @@ if JAX's backends are not initialised yet and the variable does not already set 
 XLA's CPU compiler then compiles any while loop that holds no scatter, sort, custom call or
 library-fused product into a single native function, instead of running its body operation by
 operation (its default applies this only to loops touching under about 1 kB).  icr_jax's
-sequential growth kernel (growth.grow_native) is written for it: on 64 cup grasps it took
-0.33-0.49 ms of CPU per grasp with it, 0.71-0.73 ms without it, and the lane kernel 0.94-1.18
-ms; "auto" uses it only with the option.  The option is process-wide: other JAX code
+sequential growth kernel (growth.grow_native) is written for it: on 64 cup grasps (measured at
+c405541, before the kernel's later speed-ups) it took 0.33-0.49 ms of CPU per grasp with it,
+0.71-0.73 ms without it, and the lane kernel 0.94-1.18 ms; "auto" uses it only with the option.  The option is process-wide: other JAX code
 in the process gets the same treatment of its loops (it is what XLA's previous CPU runtime did
 for every loop).  Set ``ICR_JAX_NATIVE_LOOPS=0`` before importing icr_jax to leave XLA_FLAGS
 alone (the lane kernel is then used), or import icr_jax after JAX has started to the same effect.
