@@ -616,11 +616,18 @@ def test_small_groups_on_big_meshes_run_unpadded(monkeypatch):
     R = max(zmod.rows_needed(x) for x in h)
     plain = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, hulls=h, min_zone_rows=R)
     monkeypatch.setattr(bmod, "PAD_ENTRIES", 0)                      # the cup as if it were big
-    before = set(bmod._seen_shapes)
+    calls = []
+    real_submit = bmod._Schedule._submit
+
+    def submit(self, idx, bs, R):
+        calls.append(bs)
+        return real_submit(self, idx, bs, R)
+
+    # the calls' sizes as planned (the compiled shapes may already exist from other tests)
+    monkeypatch.setattr(bmod._Schedule, "_submit", submit)
     small = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, hulls=h, min_zone_rows=R)
     np.testing.assert_array_equal(plain.masks, small.masks)
-    D = jax.local_device_count()
-    assert {k[3] for k in set(bmod._seen_shapes) - before} == {-(-4 * 4 // D) * D}   # 4 grasps, not 64
+    assert calls == [4]                                              # 4 grasps, not 64
 
 
 def test_prepared_reused_across_tests():
