@@ -195,8 +195,8 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
     return list(_prepare_stream(obj, grasps, contact, tws, threads, hulls))
 
 
-# grasps per task of the Qhull pool: one future per grasp cost about 15 us of (GIL-held)
-# bookkeeping, 1% of a hull
+# grasps per task of the Qhull pool: a future per grasp cost 8.5-9.2 us of wall time per grasp
+# in the pool's (GIL-held) bookkeeping, chunks of 8 0.9-1.0 us (measured on an empty task)
 POOL_CHUNK = 8
 
 

@@ -187,7 +187,8 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype, out: Optional[ZoneTable
 
 
 # XLA's CPU client uses a host array in place when it is this aligned, and copies it otherwise
-# (numpy aligns to 16 bytes): a sub-batch's 2 MB zone table then costs 0.04 instead of 0.4 ms
+# (numpy aligns to 16 bytes): device_put of a 16-grasp zone table (4 arrays, 1.9 MB) took 0.21
+# instead of 0.44 ms, of one aligned 0.9 MB array 0.04 ms
 HOST_ALIGN = 64
 
 
@@ -317,8 +318,8 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
     # The zones of _incidence, placed straight into the padded array: a zone's rows are its
     # vertex's (facet id) pairs in the scrambled facet order, so after one stable sort by point
     # id, pair j of point p goes to slot j - (p's first pair), and its flat position is that plus
-    # a per-point offset.  Everything per point is a P-sized array (P = N M): 2.3x faster than
-    # going through _incidence's per-pair zone and finger arrays on the cup.
+    # a per-point offset.  Everything per point is a P-sized array (P = N M): 100 against 136 us
+    # per cup grasp through _incidence's per-pair zone and finger arrays.
     M = gws.num_columns
     H, K = gws.simplices.shape
     P = n_fingers * M
