@@ -523,8 +523,7 @@ class _Schedule:
         self.device = None
 
     def _F(self, bs):
-        D = self.runner.devices
-        return -(-bs * self.runner.N // D) * D
+        return self.runner.problems(bs)
 
     def _compiled(self, F) -> set:
         """(Z, R) of the kernel shapes with F problems compiled before or planned in this batch."""
@@ -565,17 +564,15 @@ class _Schedule:
         """Run what is left in the groups and wait for every call (a call's error is raised here)."""
         N, S = self.runner.N, self.runner.S
         if self.runner.native:
-            for (Z, _), idx in sorted(self.groups.items()):
-                bs = _group_batch_size(len(idx), self.batch_size, N, S)
-                for s0 in range(0, len(idx), bs):
-                    sub = idx[s0:s0 + bs]
-                    self._submit(sub, bs, self._native_capacity(Z, sub, bs))
+            groups = self.groups
         else:
             compiled = self._compiled(self._F(self.batch_size))
-            for (Z, R), idx in sorted(plan_capacities(self.groups, lambda z, r: (z, r) in compiled).items()):
-                bs = _group_batch_size(len(idx), self.batch_size, N, S)
-                for s0 in range(0, len(idx), bs):
-                    self._submit(idx[s0:s0 + bs], bs, R)
+            groups = plan_capacities(self.groups, lambda z, r: (z, r) in compiled)
+        for (Z, R), idx in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0)):
+            bs = _group_batch_size(len(idx), self.batch_size, N, S)
+            for s0 in range(0, len(idx), bs):
+                sub = idx[s0:s0 + bs]
+                self._submit(sub, bs, self._native_capacity(Z, sub, bs) if R is None else R)
         self.groups = {}
         for f in self.futures:
             f.result()
@@ -626,32 +623,19 @@ class _Runner:
         self._buffers: dict = {}
         self.t_kernel = self.t_host = self.t_compile = 0.0
 
+    def problems(self, batch_size: int) -> int:
+        """Finger problems of a call of ``batch_size`` grasps: padded to a multiple of the devices."""
+        return -(-batch_size * self.N // self.devices) * self.devices
+
     def _kernel(self, seeds, A, e, overrides, band, optimistic=True):
         """(ok, undecided), each (F, S) numpy, for flattened finger problems."""
         shape = A.facets.shape if isinstance(A, ZoneTable) else A.shape
         key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk, self.native)
         t0 = time.perf_counter()
-        if self.frontier and self.native and self.devices <= 1:
+        if self.frontier:
             while True:
-                # numpy arguments straight to the jitted kernel (jit's own transfer of them is the
-                # cheapest; the zone table and overrides are aligned for XLA to use in place), and
-                # one packed result back
-                code = np.asarray(_growth._grow_native_packed(
-                    self.Wd, self.nbd, seeds, A, overrides, band, np.bool_(optimistic), queue_capacity=self.Q,
-                    key_rows=_growth.NATIVE_KEY_ROWS, row_chunk=_growth.NATIVE_ROW_CHUNK))
-                if not np.any(code[:, self.S]):
-                    bits = code[:, :self.S]
-                    ok, und = (bits & 1).view(bool), (bits >> 1).view(bool)
-                    break
-                self.Q = min(4 * self.Q, self.S)  # a queue never holds more than S ids
-                key = key[:-4] + (self.Q, self.lanes, self.chunk, self.native)
-        elif self.frontier:
-            while True:
-                g = self._grow(seeds, A, overrides, band, optimistic)
-                # one transfer for the three results (each np.array() waits and copies alone)
-                ok, und, overflow = jax.device_get((g.member, g.undecided, g.overflow))
+                ok, und, overflow = self._grow(seeds, A, overrides, band, optimistic)
                 if not np.any(overflow):
-                    ok, und = np.array(ok), np.array(und)   # writable host copies
                     break
                 self.Q = min(4 * self.Q, self.S)  # a queue never holds more than S ids
                 key = key[:-4] + (self.Q, self.lanes, self.chunk, self.native)
@@ -668,8 +652,24 @@ class _Runner:
         return ok, und
 
     def _grow(self, seeds, table, overrides, band, optimistic):
-        """One frontier run of the lane kernel, or of the native one on several devices;
-        ``table`` is the sub-batch's ZoneTable."""
+        """One frontier run on the sub-batch's ZoneTable ``table``: (member (F, S), undecided
+        (F, S), overflow (F,)) as writable host arrays."""
+        if self.native and self.devices <= 1:
+            # numpy arguments straight to the jitted kernel (jit's own transfer of them is the
+            # cheapest; the zone table and overrides are aligned for XLA to use in place), and
+            # one packed result back
+            code = np.asarray(_growth._grow_native_packed(
+                self.Wd, self.nbd, seeds, table, overrides, band, np.bool_(optimistic), queue_capacity=self.Q,
+                key_rows=_growth.NATIVE_KEY_ROWS, row_chunk=_growth.NATIVE_ROW_CHUNK))
+            bits = code[:, :self.S]
+            return (bits & 1).view(bool), (bits >> 1).view(bool), code[:, self.S] != 0
+        g = self._grow_device(seeds, table, overrides, band, optimistic)
+        # one transfer for the three results (each np.array() waits and copies alone)
+        ok, und, overflow = jax.device_get((g.member, g.undecided, g.overflow))
+        return np.array(ok), np.array(und), overflow      # writable host copies
+
+    def _grow_device(self, seeds, table, overrides, band, optimistic):
+        """One frontier run of the lane kernel, or of the native one on several devices: a Growth."""
         D = self.devices
         seeds, overrides = jnp.asarray(seeds), jnp.asarray(overrides)
         if self.native:
@@ -698,7 +698,7 @@ class _Runner:
 
         ``R``: the zone row capacity of the kernel (at least every grasp's own; plan_capacities)."""
         b, N, S = len(preps), self.N, self.S
-        F = -(-batch_size * N // self.devices) * self.devices
+        F = self.problems(batch_size)
         # flatten to finger problems; padding problems have the sentinel seed S and finish at once
         Z = preps[0].zones.capacity[0]
         # the planned capacity: buckets may be merged (plan_capacities) and min_zone_rows may be

@@ -373,20 +373,12 @@ def _dus(x, v, *idx):
 
 
 def _dot_first(a, b):
-    """sum_k a[k, ...] b[k, ...] (broadcasting) as explicit multiply-adds (see _dot_last)."""
+    """sum_k a[k, ...] b[k, ...] (broadcasting) as explicit multiply-adds: XLA would turn a
+    multiply-reduce into a dot, which its CPU backend hands to a library fusion that the loop
+    hoisting cannot compile."""
     out = a[0] * b[0]
     for k in range(1, a.shape[0]):
         out = out + a[k] * b[k]
-    return out
-
-
-def _dot_last(a, b):
-    """sum_k a[..., k] b[..., k] (broadcasting) as explicit multiply-adds: XLA would turn a
-    multiply-reduce into a dot, which its CPU backend hands to a library fusion that the loop
-    hoisting cannot compile."""
-    out = a[..., 0] * b[..., 0]
-    for k in range(1, a.shape[-1]):
-        out = out + a[..., k] * b[..., k]
     return out
 
 
