@@ -111,6 +111,15 @@ class SearchZones(NamedTuple):
         e = np.where(real, np.take(self.offsets, safe), PAD)
         return A, e
 
+    def finger_ids(self, n: int):
+        """(ids (L,), starts (C,)): the real facet ids of finger n's C = count[n] zones, zone after
+        zone, and each zone's first position in ``ids`` (what inclusion.primitive_host reads)."""
+        ids = self.facets[n, :int(self.count[n])]
+        real = ids >= 0
+        starts = np.zeros(ids.shape[0], np.intp)
+        np.cumsum(real.sum(axis=1)[:-1], out=starts[1:])
+        return ids[real], starts
+
 
 class ZoneTable(NamedTuple):
     """Zones of F finger problems as facet ids into one shared table (what the growth kernel
@@ -241,14 +250,12 @@ def _scrambled(H: int) -> np.ndarray:
 
 @lru_cache(maxsize=4096)
 def _scrambled_pairs(H: int, K: int) -> tuple:
-    """(the scrambled facet order (H,), the facet of each of its H K (facet, point) pairs, and
-    0..H K - 1), cached per hull size: search_zones' per-pair arrays that do not depend on the hull."""
+    """(the scrambled facet order (H,), the facet of each of its H K (facet, point) pairs),
+    cached per hull size: search_zones' per-pair array that does not depend on the hull."""
     perm = _scrambled(H)
     fid = np.repeat(perm, K)
-    pos = np.arange(H * K)
-    for a in (fid, pos):
-        a.flags.writeable = False
-    return perm, fid, pos
+    fid.flags.writeable = False
+    return perm, fid
 
 
 def _incidence(gws: GraspWrenchSpace, n_fingers: int):
@@ -315,22 +322,22 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
       n_fingers: N.
       capacity: (Z, R) to pad to; default (M, bucket(largest zone)).  Must fit.
     """
-    # The zones of _incidence, placed straight into the padded array: a zone's rows are its
-    # vertex's (facet id) pairs in the scrambled facet order, so after one stable sort by point
-    # id, pair j of point p goes to slot j - (p's first pair), and its flat position is that plus
-    # a per-point offset.  Everything per point is a P-sized array (P = N M): 100 against 136 us
-    # per cup grasp through _incidence's per-pair zone and finger arrays.
+    # The zones of _incidence, placed straight into the padded array.  After one stable sort of
+    # the (facet, point) pairs by point id (the facets stay in the scrambled order within each
+    # point), the pairs come in exactly the order of the filled slots of ``facets`` read row-major
+    # (finger, zone = the finger's hull vertices in point order, slot): so they are written
+    # through a boolean mask of those slots, built from the per-point facet counts.  A scatter to
+    # computed positions cost a third more (95 against 65 us per cup grasp).
     M = gws.num_columns
     H, K = gws.simplices.shape
     P = n_fingers * M
-    perm, fid, pos = _scrambled_pairs(H, K)
+    perm, fid = _scrambled_pairs(H, K)
     pid = np.take(gws.simplices, perm, axis=0).ravel()
     key = pid.astype(np.uint8) if P <= 256 else pid.astype(np.uint16) if P <= 65536 else pid
     order = np.argsort(key, kind="stable")          # radix sort of small ints, as in _incidence
-    runs = np.bincount(pid, minlength=P)            # (P,) facets per point
+    runs = np.bincount(pid, minlength=P).reshape(n_fingers, M)   # facets per point
     is_vert = runs > 0
-    per_finger = is_vert.reshape(n_fingers, M)
-    count = per_finger.sum(axis=1)
+    count = is_vert.sum(axis=1)
     zmax = int(count.max(initial=1))
     rmax = int(runs.max(initial=1))
     if capacity is None:
@@ -339,13 +346,11 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
         Z, R = capacity
         if zmax > Z or rmax > R:
             raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
-    zone = np.cumsum(per_finger, axis=1).ravel() - 1            # (P,) the point's zone in its finger
-    first = np.cumsum(runs) - runs                              # (P,) its first pair in sorted order
-    offset = ((np.arange(P) // M) * Z + zone) * R - first       # (P,) flat position of slot 0, less first
-    dest = offset[key[order]]
-    dest += pos
+    # each finger's zones: its hull vertices' facet counts, left-packed into Z slots
+    zrun = np.zeros((n_fingers, Z), np.int64)
+    zrun[np.arange(Z) < count[:, None]] = runs[is_vert]
     facets = np.full((n_fingers, Z, R), -1, dtype=np.int32)
-    facets.reshape(-1)[dest] = fid[order]
+    facets[np.arange(R) < zrun[:, :, None]] = np.take(fid, order)
     return SearchZones(facets=facets, count=count.astype(np.int64), normals=gws.A, offsets=np.asarray(eps, np.float64))
 
 
