@@ -628,7 +628,8 @@ class _Runner:
         return -(-batch_size * self.N // self.devices) * self.devices
 
     def _kernel(self, seeds, A, e, overrides, band, optimistic=True):
-        """(ok, undecided), each (F, S) numpy, for flattened finger problems."""
+        """(ok, undecided), each (F, S) numpy, for flattened finger problems; undecided is None
+        where no vertex is."""
         shape = A.facets.shape if isinstance(A, ZoneTable) else A.shape
         key = (self.test, self.explore, self.strategy) + shape + (self.Q, self.lanes, self.chunk, self.native)
         t0 = time.perf_counter()
@@ -644,6 +645,7 @@ class _Runner:
                                          jnp.asarray(overrides), jnp.asarray(band, self.dtype),
                                          test=self.test)
             ok, und = np.array(ok)[:, :self.S], np.array(und)[:, :self.S]
+            und = und if und.any() else None
         dt = time.perf_counter() - t0
         self.t_kernel += dt
         if key not in _seen_shapes:
@@ -653,7 +655,7 @@ class _Runner:
 
     def _grow(self, seeds, table, overrides, band, optimistic):
         """One frontier run on the sub-batch's ZoneTable ``table``: (member (F, S), undecided
-        (F, S), overflow (F,)) as writable host arrays."""
+        (F, S) or None where no vertex is, overflow (F,)) as writable host arrays."""
         if self.native and self.devices <= 1:
             # numpy arguments straight to the jitted kernel (jit's own transfer of them is the
             # cheapest; the zone table and overrides are aligned for XLA to use in place), and
@@ -661,12 +663,13 @@ class _Runner:
             code = np.asarray(_growth._grow_native_packed(
                 self.Wd, self.nbd, seeds, table, overrides, band, np.bool_(optimistic), queue_capacity=self.Q,
                 key_rows=_growth.NATIVE_KEY_ROWS, row_chunk=_growth.NATIVE_ROW_CHUNK))
-            bits = code[:, :self.S]
-            return (bits & 1).view(bool), (bits >> 1).view(bool), code[:, self.S] != 0
+            bits, flags = code[:, :self.S], code[:, self.S]
+            und = (bits >> 1).view(bool) if (flags & 2).any() else None
+            return (bits & 1).view(bool), und, (flags & 1) != 0
         g = self._grow_device(seeds, table, overrides, band, optimistic)
         # one transfer for the three results (each np.array() waits and copies alone)
         ok, und, overflow = jax.device_get((g.member, g.undecided, g.overflow))
-        return np.array(ok), np.array(und), overflow      # writable host copies
+        return np.array(ok), (np.array(und) if und.any() else None), overflow      # writable host copies
 
     def _grow_device(self, seeds, table, overrides, band, optimistic):
         """One frontier run of the lane kernel, or of the native one on several devices: a Growth."""
@@ -749,8 +752,9 @@ class _Runner:
                 ok = new_ok
             else:
                 ok[run] = new_ok[run]
-                und[~run] = False
-            if not und.any():
+                if und is not None:
+                    und[~run] = False
+            if und is None or not und.any():
                 break
             t0 = time.perf_counter()
             optimistic = attempt >= PESSIMISTIC_RUNS
@@ -766,7 +770,7 @@ class _Runner:
                 if not run.any():
                     break
                 continue
-            for f in np.unique(np.nonzero(und)[0]):
+            for f in np.flatnonzero(und.any(axis=1)):
                 j, n = divmod(int(f), N)
                 pairs = [(n, int(s)) for s in np.flatnonzero(und[f])]
                 decided, k = resolve_on_host(self.test, W64, preps[j].zones, pairs)

@@ -357,13 +357,15 @@ def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=Tru
 @partial(jax.jit, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
 def _grow_native_packed(W, nbr, seeds, table, overrides, band, optimistic, *, queue_capacity, key_rows, row_chunk):
     """``_grow_native``'s results as one (F, S+1) uint8 array: member (bit 0) and undecided
-    (bit 1) of vertex s in column s, the overflow flag in column S.  One output is one
-    transfer: a call's three separate results cost about as much host time as a small
-    call's kernel on the CPU."""
+    (bit 1) of vertex s in column s; in column S, the overflow flag (bit 0) and whether the
+    problem has any undecided vertex (bit 1), so the host reads the undecided set only where
+    there is one.  One output is one transfer: a call's three separate results cost about as
+    much host time as a small call's kernel on the CPU."""
     g = _grow_native(W, nbr, seeds, table, overrides, band, optimistic, queue_capacity=queue_capacity,
                      key_rows=key_rows, row_chunk=row_chunk)
     code = g.member.astype(jnp.uint8) | (g.undecided.astype(jnp.uint8) << 1)
-    return jnp.concatenate([code, g.overflow.astype(jnp.uint8)[:, None]], axis=1)
+    flags = g.overflow.astype(jnp.uint8) | (jnp.any(g.undecided, axis=1).astype(jnp.uint8) << 1)
+    return jnp.concatenate([code, flags[:, None]], axis=1)
 
 
 def _dus(x, v, *idx):

@@ -15,7 +15,7 @@ from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError
                      InvalidOptionError,
                      InvalidTaskError, NotForceClosureError, TWSNotContainedError)
 from .gws import GraspWrenchSpace, grasp_wrench_space
-from .inclusion import TESTS, band_for, decide_host
+from .inclusion import TESTS, band_for, decide_host, primitive_host
 from .mesh import GraspObject
 from .result import ICRResult, Status
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace, epsilon, radius
@@ -200,14 +200,27 @@ def decision_band(dtype, wscale: float, eps: np.ndarray) -> float:
     return band_for(dtype, wscale + float(np.abs(eps).max()) + 1e-9)
 
 
+def host_decider(test: str, zones: SearchZones, n: int):
+    """``decide(w)`` -> (passes, LP solves): the exact float64 decision of a vertex with wrenches
+    w (M, K) against finger n's zones (inclusion.decide_host; for the primitive test the same
+    decisions from the zones' facet ids, inclusion.primitive_host)."""
+    if test == "primitive":
+        ids, starts = zones.finger_ids(n)
+        normals, offsets = zones.normals, zones.offsets
+        return lambda w: (primitive_host(normals, offsets, ids, starts, w), 0)
+    A, e = zones.finger_real(n)
+    count = int(zones.count[n])
+    return lambda w: decide_host(test, A, e, w, count)
+
+
 def resolve_on_host(test: str, W64: np.ndarray, zones: SearchZones, pairs) -> tuple[list, int]:
     """Exact float64 decisions for (finger, vertex) pairs.  Returns ([(n, s, passes)], lp solves)."""
     out, solves = [], 0
-    finger_zones: dict = {}
+    deciders: dict = {}
     for n, s in pairs:
-        if n not in finger_zones:
-            finger_zones[n] = zones.finger_real(n)
-        ok, k = decide_host(test, *finger_zones[n], W64[s], int(zones.count[n]))
+        if n not in deciders:
+            deciders[n] = host_decider(test, zones, n)
+        ok, k = deciders[n](W64[s])
         out.append((int(n), int(s), ok))
         solves += k
     return out, solves
@@ -236,8 +249,7 @@ def finish_on_host(test: str, W64: np.ndarray, zones: SearchZones, n: int, membe
     would be needed, the decisions [(vertex, passes)] made, LP solves).
     """
     limit = HOST_GROWTH_LIMIT if limit is None else limit
-    A, e = zones.finger_real(n)
-    count = int(zones.count[n])
+    decide = host_decider(test, zones, n)
     m = member.copy()
     members = np.flatnonzero(m)
     tested = m.copy()
@@ -251,7 +263,7 @@ def finish_on_host(test: str, W64: np.ndarray, zones: SearchZones, n: int, membe
         if len(decisions) >= limit:
             return None, decisions, solves
         v = todo.pop(0)
-        passes, k = decide_host(test, A, e, W64[v], count)
+        passes, k = decide(W64[v])
         decisions.append((v, passes))
         solves += k
         if passes:
@@ -275,7 +287,7 @@ def finish_problems(test: str, W64: np.ndarray, zones_of, ok: np.ndarray, und: n
     again = np.zeros(F, bool)
     host = np.zeros(F, np.int64)
     lp = np.zeros(F, np.int64)
-    for f in np.unique(np.nonzero(und)[0]):
+    for f in np.flatnonzero(und.any(axis=1)):
         zones, n = zones_of(int(f))
         m, decided, k = finish_on_host(test, W64, zones, n, ok[f], und[f], indptr, indices)
         for s, passes in decided:

@@ -4,12 +4,13 @@
   equal those of ``compute_icr`` and of the plain lane kernel whatever the order of OK and
   failing grasps; the calls it plans depend only on the grasps (a second run compiles nothing
   and plans the same shapes); ``throw=True`` still raises the first failing grasp's error.
-* ``zones.search_zones`` (one stable sort, per-point offsets) builds exactly the zones of the
+* ``zones.search_zones`` (one stable sort, a masked write) builds exactly the zones of the
   per-pair construction ``zones._incidence`` (kept for ``zone_lists``), on several models and
   contact models.
 * ``zones.zone_table(..., out=)`` packs into reused buffers what a fresh table holds, wherever
   the kernels read; ``zones.host_buffer`` is aligned and filled.
-* ``SearchZones.finger_real`` gives ``decide_host`` the decisions of the full ``finger``.
+* ``SearchZones.finger_real`` gives ``decide_host`` the decisions of the full ``finger``, and
+  ``inclusion.primitive_host`` on ``SearchZones.finger_ids`` its primitive decisions.
 * ``gws.grasp_wrench_space`` checks the rank only where it can matter: flat point sets still
   raise HullError naming the span.
 """
@@ -24,7 +25,7 @@ import icr_jax as icr
 from icr_jax import batch as bmod
 from icr_jax import gws as gmod
 from icr_jax import zones as zmod
-from icr_jax.inclusion import decide_host
+from icr_jax.inclusion import decide_host, primitive_host
 from icr_jax.tws import epsilon
 from icr_jax.wrenches import wrench_table
 from icr_jax.xla_flags import native_loops
@@ -122,6 +123,33 @@ def test_finger_real_decides_as_finger(seed, mu):
         for s in np.append(rng.integers(0, obj.num_points, 12), g[n]):
             for test in ("primitive", "lp"):
                 assert decide_host(test, A, e, W[s], cnt) == decide_host(test, Ar, er, W[s], cnt)
+
+
+@pytest.mark.parametrize("mu,L,centre", [(0.5, 8, True), (0.2, 6, False), (0.8, 4, True)])
+def test_primitive_host_decides_as_decide_host(mu, L, centre):
+    """The id-based primitive decision equals decide_host's on the padded zones, on every vertex
+    of each region and its neighbours (where the decisions are close) and on random ones."""
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
+    W = wrench_table(obj, c)
+    rng = np.random.default_rng(3)
+    passed = failed = 0
+    for g in icr.random_grasps(obj, c, 4, 6, seed=2):
+        h = icr.grasp_wrench_space(W[g])
+        z = zmod.search_zones(h, epsilon(TWS, h.A, h.b), 4)
+        regions = icr.compute_icr(obj, g, contact=c, tws=TWS).regions
+        for n in range(4):
+            A, e = z.finger(n)
+            cnt = int(z.count[n])
+            ids, starts = z.finger_ids(n)
+            assert len(starts) == cnt and ids.size == int((z.facets[n] >= 0).sum())
+            ring = obj.indices[np.concatenate([np.arange(obj.indptr[v], obj.indptr[v + 1]) for v in regions[n]])]
+            for s in np.unique(np.concatenate([regions[n], ring, rng.integers(0, obj.num_points, 8)])):
+                want = decide_host("primitive", A, e, W[s], cnt)[0]
+                assert primitive_host(z.normals, z.offsets, ids, starts, W[s]) == want, (g.tolist(), n, s)
+                passed += want
+                failed += not want
+    assert passed and failed
 
 
 def test_flat_point_sets_still_raise_naming_the_span():
