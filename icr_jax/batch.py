@@ -10,8 +10,10 @@ raises for a single bad grasp.
 """
 from __future__ import annotations
 
+import os
+import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from functools import lru_cache, partial
 from typing import NamedTuple, Optional
 
@@ -257,12 +259,35 @@ def _prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWr
                 yield finish(*qhull_of(a))
             return
         c = max(1, min(POOL_CHUNK, len(items) // (4 * threads)))
-        with ThreadPoolExecutor(threads) as pool:
-            for chunk in pool.map(qhull_chunk, [items[i:i + c] for i in range(0, len(items), c)]):
+        chunks = _executor("qhull", threads).map(qhull_chunk, [items[i:i + c] for i in range(0, len(items), c)])
+        try:
+            for chunk in chunks:
                 for r in chunk:
                     yield finish(*r)
+        finally:
+            chunks.close()   # cancels the grasps not yet started (when the caller stops early)
 
     return stream()
+
+
+_EXECUTORS: dict = {}
+_EXECUTORS_LOCK = threading.Lock()
+
+
+def _executor(kind: str, threads: int) -> ThreadPoolExecutor:
+    """A thread pool of ``threads`` threads kept for the process's lifetime, one per kind and size.
+
+    A pool started for each batch cost its thread starts on the calling thread, which waits
+    for each new thread to run, and the kernel thread starts while the Qhull pool holds both
+    cores (on 128 cup grasps: about 5% of the main thread's busy time).  A forked child gets
+    pools of its own.
+    """
+    key = (kind, threads, os.getpid())
+    with _EXECUTORS_LOCK:
+        ex = _EXECUTORS.get(key)
+        if ex is None:
+            ex = _EXECUTORS[key] = ThreadPoolExecutor(threads, thread_name_prefix=f"icr_jax-{kind}")
+        return ex
 
 
 def _threads(threads) -> int:
@@ -274,7 +299,6 @@ def _threads(threads) -> int:
 
 
 def _cpu_count():
-    import os
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover
@@ -381,22 +405,23 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     plan = _Schedule(runner, preps, W64, wscale, batch_size, r_min, masks, sizes, n_host, n_lp)
     # the kernels run in a thread of their own while the host prepares the next grasps (XLA
     # releases the GIL): grasps go to a kernel call as soon as enough of one capacity are ready
-    with ThreadPoolExecutor(1, thread_name_prefix="icr_jax-kernel") as device:
-        plan.device = device
-        try:
-            for p in stream:
-                preps.append(p)
-                if p.status == Status.OK:
-                    plan.add(len(preps) - 1, B - len(preps))
-                elif throw:
-                    raise_for(p)
-            t_hull = time.perf_counter() - t0
-            plan.finish()
-        except BaseException:
-            plan.cancel()
-            if hasattr(stream, "close"):
-                stream.close()   # stops the Qhull pool (its queued grasps are cancelled)
-            raise
+    plan.device = _executor("kernel", 1)
+    try:
+        for p in stream:
+            preps.append(p)
+            if p.status == Status.OK:
+                plan.add(len(preps) - 1, B - len(preps))
+            elif throw:
+                raise_for(p)
+        t_hull = time.perf_counter() - t0
+        plan.finish()
+    except BaseException:
+        plan.cancel()        # and waits for the call running
+        if hasattr(stream, "close"):
+            stream.close()   # stops the Qhull pool (its queued grasps are cancelled)
+        raise
+    finally:
+        runner.release()     # no kernel call is left to read the buffers
     if len(preps) != B:  # pragma: no cover - the stream yields one per row
         raise RuntimeError(f"prepared {len(preps)} of {B} grasps")
     t_kernel, t_host, t_compile = runner.t_kernel, runner.t_host, runner.t_compile
@@ -578,8 +603,10 @@ class _Schedule:
             f.result()
 
     def cancel(self):
+        """Cancel the calls not yet started and wait for the one running (it writes in place)."""
         for f in self.futures:
             f.cancel()
+        wait(self.futures)
 
     def _submit(self, idx, bs, R):
         self.planned.add((self._F(bs), self._key(idx[0])[0], R))
@@ -608,6 +635,47 @@ def _pmapped_grow(test, lanes, queue_capacity, chunk):
     return jax.pmap(f, in_axes=(None, None, 0, ZoneTable(0, 0, None, None), None, 0, 0, None))
 
 
+class _BufferCache:
+    """Aligned host buffers (zone tables, overrides) handed from one batch to the next.
+
+    A batch's runner takes the buffers of its call shapes from here and gives them back when
+    the batch is done: allocated anew for every batch, their first writes page-fault (on 128
+    cup grasps, the zone tables' allocation was about a tenth of the kernel thread's host time).
+    At most ``max_bytes`` are kept; a buffer is only ever held by one runner at a time.
+    """
+
+    def __init__(self, max_bytes: int):
+        self.max_bytes = max_bytes
+        self._free: dict = {}
+        self._bytes = 0
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def nbytes(buf) -> int:
+        return int(sum(x.nbytes for x in buf)) if isinstance(buf, tuple) else int(buf.nbytes)
+
+    def take(self, key):
+        """A free buffer stored under ``key``, or None."""
+        with self._lock:
+            free = self._free.get(key)
+            if not free:
+                return None
+            buf = free.pop()
+            self._bytes -= self.nbytes(buf)
+            return buf
+
+    def give(self, key, buf) -> None:
+        """Keep ``buf`` for a later batch (dropped if the cache is full)."""
+        n = self.nbytes(buf)
+        with self._lock:
+            if self._bytes + n <= self.max_bytes:
+                self._free.setdefault(key, []).append(buf)
+                self._bytes += n
+
+
+_HOST_BUFFERS = _BufferCache(128 << 20)
+
+
 class _Runner:
     """Runs sub-batches of prepared grasps through the kernels, re-deciding on the host."""
 
@@ -619,9 +687,20 @@ class _Runner:
         self.Wd, self.nbd, self.S, self.N, self.dtype = Wd, nbd, S, N, dtype
         self.lanes, self.chunk, self.devices = lanes, chunk, devices
         self.Q = min(S, 2048)
-        # host buffers reused by every call of a shape: (F, Z, R) -> ZoneTable, (F, S) -> overrides
+        # host buffers reused by every call of a shape, taken from and given back to _HOST_BUFFERS
         self._buffers: dict = {}
         self.t_kernel = self.t_host = self.t_compile = 0.0
+
+    def _buffer(self, key):
+        """This runner's buffer ``key``, or one from an earlier batch, or None."""
+        buf = self._buffers.get(key)
+        return _HOST_BUFFERS.take(key) if buf is None else buf
+
+    def release(self) -> None:
+        """Give the buffers back for later batches (no kernel may still read them)."""
+        for key, buf in self._buffers.items():
+            _HOST_BUFFERS.give(key, buf)
+        self._buffers = {}
 
     def problems(self, batch_size: int) -> int:
         """Finger problems of a call of ``batch_size`` grasps: padded to a multiple of the devices."""
@@ -719,8 +798,8 @@ class _Runner:
             # problem: a third of the data of the padded zones to send
             # (packed into this runner's buffers of the shape: fresh ones cost page faults, and
             # the calls run one after the other, each done with its table when it returns)
-            A = zone_table([p.zones for p in preps], F, Z, R, self.dtype, self._buffers.get((F, Z, R)))
-            self._buffers[(F, Z, R)] = A
+            key = ("zones", F, Z, R, K, self.dtype.str)
+            A = self._buffers[key] = zone_table([p.zones for p in preps], F, Z, R, self.dtype, self._buffer(key))
             e = None
         else:
             # gathered straight into the device dtype (padding problems: A = 0, e = PAD)
@@ -729,11 +808,12 @@ class _Runner:
             for j, p in enumerate(preps):
                 r = p.zones.capacity[1]
                 p.zones.gather(self.dtype, A[j * N:(j + 1) * N, :, :r], e[j * N:(j + 1) * N, :, :r])
-        overrides = self._buffers.get((F, S))
+        overrides = self._buffer(("overrides", F, S))
         if overrides is None:
-            overrides = self._buffers[(F, S)] = host_buffer((F, S + 1), np.int8, 0)
+            overrides = host_buffer((F, S + 1), np.int8, 0)
         else:
             overrides.fill(0)
+        self._buffers[("overrides", F, S)] = overrides
         host = np.zeros(b, np.int64)
         lp = np.zeros(b, np.int64)
         run = np.zeros(F, bool)

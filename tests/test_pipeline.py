@@ -228,3 +228,39 @@ def test_native_schedule_depends_only_on_the_grasps(monkeypatch):
     assert sorted(i for idx, _, _ in plan1 for i in idx) == list(range(40))
     lanes = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="lanes")
     np.testing.assert_array_equal(first.masks, lanes.masks)
+
+
+def test_batches_hand_their_buffers_on_and_share_the_pools():
+    """A batch takes the host buffers the batch before gave back (the same arrays, the same
+    regions), a failed batch leaves the next one right, and the thread pools are kept."""
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g = icr.random_grasps(obj, c, 4, 12, seed=8)
+    first = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=4)
+    kept = {k: [id(b) for b in v] for k, v in bmod._HOST_BUFFERS._free.items()}
+    assert any(k[0] == "zones" for k in kept) and any(k[0] == "overrides" for k in kept)
+    pools = dict(bmod._EXECUTORS)
+    bad = np.vstack([g[:5], [[0, 0, 1, 2]], g[5:]])
+    with pytest.raises(icr.InvalidGraspError):
+        icr.compute_icr_batch(obj, bad, contact=c, tws=TWS, batch_size=4, throw=True)
+    taken = []
+    real_take = bmod._HOST_BUFFERS.take
+
+    def take(key):
+        buf = real_take(key)
+        taken.append(None if buf is None else id(buf))
+        return buf
+
+    bmod._HOST_BUFFERS.take = take
+    try:
+        second = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=4)
+    finally:
+        del bmod._HOST_BUFFERS.take
+    assert set(taken) & {i for v in kept.values() for i in v}
+    np.testing.assert_array_equal(first.masks, second.masks)
+    assert all(bmod._EXECUTORS[k] is v for k, v in pools.items())
+    # the cache keeps at most its byte budget
+    small = bmod._BufferCache(1000)
+    small.give("a", np.zeros(600, np.uint8))
+    small.give("b", np.zeros(600, np.uint8))
+    assert small.take("b") is None and small.take("a") is not None and small.take("a") is None
