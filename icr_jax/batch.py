@@ -15,6 +15,7 @@ import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, wait
+from contextlib import contextmanager
 from functools import lru_cache, partial
 from typing import NamedTuple, Optional
 
@@ -260,35 +261,58 @@ def _prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWr
                 yield finish(*qhull_of(a))
             return
         c = max(1, min(POOL_CHUNK, len(items) // (4 * threads)))
-        chunks = _executor("qhull", threads).map(qhull_chunk, [items[i:i + c] for i in range(0, len(items), c)])
-        try:
-            for chunk in chunks:
-                for r in chunk:
-                    yield finish(*r)
-        finally:
-            chunks.close()   # cancels the grasps not yet started (when the caller stops early)
+        with _POOLS.lease("qhull", threads) as pool:
+            chunks = pool.map(qhull_chunk, [items[i:i + c] for i in range(0, len(items), c)])
+            try:
+                for chunk in chunks:
+                    for r in chunk:
+                        yield finish(*r)
+            finally:
+                chunks.close()   # cancels the grasps not yet started (when the caller stops early)
 
     return stream()
 
 
-_EXECUTORS: dict = {}
-_EXECUTORS_LOCK = threading.Lock()
+class _Pools:
+    """Thread pools lent to one batch at a time and kept for the next.
 
-
-def _executor(kind: str, threads: int) -> ThreadPoolExecutor:
-    """A thread pool of ``threads`` threads kept for the process's lifetime, one per kind and size.
-
-    A pool started for each batch cost its thread starts on the calling thread, which waits
-    for each new thread to run, and the kernel thread starts while the Qhull pool holds both
-    cores (on 128 cup grasps: about 5% of the main thread's busy time).  A forked child gets
-    pools of its own.
+    A pool started for each batch cost its thread starts on the calling thread, which waits for
+    each new thread to run, and the kernel thread started while the Qhull pool held both cores
+    (on 128 cup grasps: about 5% of the main thread's busy time).  Lent, not shared: batches
+    running at the same time (e.g. a warm-up in a thread beside a sweep) each get pools of their
+    own, so one's kernel calls never queue behind the other's compile.  At most ``keep`` idle
+    pools of a kind and size are kept; a forked child starts afresh.
     """
-    key = (kind, threads, os.getpid())
-    with _EXECUTORS_LOCK:
-        ex = _EXECUTORS.get(key)
-        if ex is None:
-            ex = _EXECUTORS[key] = ThreadPoolExecutor(threads, thread_name_prefix=f"icr_jax-{kind}")
-        return ex
+
+    def __init__(self, keep: int = 4):
+        self.keep = keep
+        self._free: dict = {}
+        self._pid = os.getpid()
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def lease(self, kind: str, threads: int):
+        key = (kind, threads)
+        with self._lock:
+            if self._pid != os.getpid():   # a forked child: the parent's threads are not here
+                self._free, self._pid = {}, os.getpid()
+            free = self._free.get(key)
+            pool = free.pop() if free else None
+        if pool is None:
+            pool = ThreadPoolExecutor(threads, thread_name_prefix=f"icr_jax-{kind}")
+        try:
+            yield pool
+        finally:
+            with self._lock:
+                free = self._free.setdefault(key, [])
+                if self._pid == os.getpid() and len(free) < self.keep:
+                    free.append(pool)
+                    pool = None
+            if pool is not None:
+                pool.shutdown(wait=False)
+
+
+_POOLS = _Pools()
 
 
 def _threads(threads) -> int:
@@ -407,23 +431,24 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     plan = _Schedule(runner, preps, W64, wscale, batch_size, r_min, masks, sizes, n_host, n_lp)
     # the kernels run in a thread of their own while the host prepares the next grasps (XLA
     # releases the GIL): grasps go to a kernel call as soon as enough of one capacity are ready
-    plan.device = _executor("kernel", 1)
-    try:
-        for p in stream:
-            preps.append(p)
-            if p.status == Status.OK:
-                plan.add(len(preps) - 1, B - len(preps))
-            elif throw:
-                raise_for(p)
-        t_hull = time.perf_counter() - t0
-        plan.finish()
-    except BaseException:
-        plan.cancel()        # and waits for the call running
-        if hasattr(stream, "close"):
-            stream.close()   # stops the Qhull pool (its queued grasps are cancelled)
-        raise
-    finally:
-        runner.release()     # no kernel call is left to read the buffers
+    with _POOLS.lease("kernel", 1) as device:
+        plan.device = device
+        try:
+            for p in stream:
+                preps.append(p)
+                if p.status == Status.OK:
+                    plan.add(len(preps) - 1, B - len(preps))
+                elif throw:
+                    raise_for(p)
+            t_hull = time.perf_counter() - t0
+            plan.finish()
+        except BaseException:
+            plan.cancel()        # and waits for the call running
+            if hasattr(stream, "close"):
+                stream.close()   # stops the Qhull pool (its queued grasps are cancelled)
+            raise
+        finally:
+            runner.release()     # no kernel call is left to read the buffers
     if len(preps) != B:  # pragma: no cover - the stream yields one per row
         raise RuntimeError(f"prepared {len(preps)} of {B} grasps")
     t_kernel, t_host, t_compile = runner.t_kernel, runner.t_host, runner.t_compile

@@ -232,14 +232,16 @@ def test_native_schedule_depends_only_on_the_grasps(monkeypatch):
 
 def test_batches_hand_their_buffers_on_and_share_the_pools():
     """A batch takes the host buffers the batch before gave back (the same arrays, the same
-    regions), a failed batch leaves the next one right, and the thread pools are kept."""
+    regions), a failed batch leaves the next one right, and the thread pools are kept (lent to
+    one batch at a time)."""
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)
     g = icr.random_grasps(obj, c, 4, 12, seed=8)
     first = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=4)
     kept = {k: [id(b) for b in v] for k, v in bmod._HOST_BUFFERS._free.items()}
     assert any(k[0] == "zones" for k in kept) and any(k[0] == "overrides" for k in kept)
-    pools = dict(bmod._EXECUTORS)
+    pools = {k: list(v) for k, v in bmod._POOLS._free.items()}
+    assert ("kernel", 1) in pools and any(k[0] == "qhull" for k in pools)
     bad = np.vstack([g[:5], [[0, 0, 1, 2]], g[5:]])
     with pytest.raises(icr.InvalidGraspError):
         icr.compute_icr_batch(obj, bad, contact=c, tws=TWS, batch_size=4, throw=True)
@@ -258,7 +260,14 @@ def test_batches_hand_their_buffers_on_and_share_the_pools():
         del bmod._HOST_BUFFERS.take
     assert set(taken) & {i for v in kept.values() for i in v}
     np.testing.assert_array_equal(first.masks, second.masks)
-    assert all(bmod._EXECUTORS[k] is v for k, v in pools.items())
+    assert all(set(map(id, bmod._POOLS._free[k])) == set(map(id, v)) for k, v in pools.items())
+    # pools are lent, not shared: two batches at once get two, and both are kept
+    lent = bmod._Pools(keep=2)
+    with lent.lease("kernel", 1) as a, lent.lease("kernel", 1) as b:
+        assert a is not b
+    with lent.lease("kernel", 1) as c2:
+        assert c2 in (a, b)
+    assert len(lent._free[("kernel", 1)]) == 2
     # the cache keeps at most its byte budget
     small = bmod._BufferCache(1000)
     small.give("a", np.zeros(600, np.uint8))
