@@ -394,7 +394,6 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
     dt = W.dtype
     # a constant 1 per wrench multiplies the offset: a . w + e is one sum of products
     Wa = jnp.concatenate([W, jnp.ones(W.shape[:-1] + (1,), dt)], axis=-1)          # (S+1, M, K+1)
-    rows_all = jnp.concatenate([table.normals, table.offsets[:, None]], axis=-1).astype(dt)   # (H, K+1)
     inf = jnp.asarray(jnp.inf, dt)
     col_ids = jnp.arange(M)
 
@@ -499,7 +498,10 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         # vectorises (the (R, K+1) layout reduced along its short minor axis: 2.5x slower)
         def load_zone(z, rows):
             def load(r0, rows):
-                chunk = rows_all[lax.dynamic_slice(gid, (z, r0 * CH), (1, CH))[0]]         # (CH, K+1)
+                # gathered from the normals and offsets as they are: a (H, K+1) copy of the whole
+                # table joined first cost 3-7% of the kernel's time (most of its rows are unused)
+                idx = lax.dynamic_slice(gid, (z, r0 * CH), (1, CH))[0]
+                chunk = jnp.concatenate([table.normals[idx], table.offsets[idx][:, None]], axis=1).astype(dt)   # (CH, K+1)
                 return lax.dynamic_update_slice(rows, chunk.T[None], (z, jnp.int32(0), r0 * CH))
             # no lax.cond here or below: a conditional copies the buffers it updates
             return lax.fori_loop(jnp.int32(0), jnp.maximum((nrows[z] + CH - 1) // CH, 1), load, rows)
@@ -562,7 +564,7 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
         return member, und, stamp, _dus(overflow, ovf & (seed < S), f), steps, rows, ccol, cmx
 
     init = (jnp.zeros((F, S + 1), bool), jnp.zeros((F, S + 1), bool), jnp.zeros((S + 1,), jnp.int32),
-            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, rows_all.shape[1], R), dt),
+            jnp.zeros((F,), bool), jnp.int32(0), jnp.zeros((Z, table.normals.shape[1] + 1, R), dt),
             jnp.zeros((S + 1, Z), jnp.int32), jnp.full((S + 1, Z), inf))
     member, und, _, overflow, steps, _, _, _ = lax.fori_loop(jnp.int32(0), jnp.int32(F), problem, init)
     return Growth(member[:, :S], und[:, :S], overflow, steps)
