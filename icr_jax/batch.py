@@ -6,7 +6,7 @@ one large hull does not inflate everyone's padding; each bucket runs through one
 kernel in fixed-size sub-batches (padded, so the kernel compiles once per bucket shape).
 The sub-batches run in a thread of their own as soon as their grasps are prepared, while
 the pool goes on with the next grasps (_Schedule).  The pool, the kernel thread and the host
-buffers of the kernel calls are kept from one batch to the next.  Every grasp gets a Status;
+buffers of the kernel calls (at most 128 MB) are kept from one batch to the next.  Every grasp gets a Status;
 nothing raises for a single bad grasp.
 """
 from __future__ import annotations
