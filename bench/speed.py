@@ -372,7 +372,7 @@ PRESETS = {
     "quick": dict(main_count=8, lp_count=4, lp_base_count=1, reps=2, scale_reps=1, scale_count=4, scale_base=2,
                   bs_count=8, batch_sizes=[8], Ns=[3], Ls=[6], S_specs=[("cup", 1)], S_count_big=1,
                   S_base_big=1, worker_timeout=600),
-    "full": dict(main_count=128, lp_count=128, lp_base_count=2, reps=9, scale_reps=2, scale_count=16, scale_base=8,
+    "full": dict(main_count=128, lp_count=128, lp_base_count=2, reps=15, scale_reps=2, scale_count=16, scale_base=8,
                  bs_count=256, batch_sizes=[1, 8, 64, 256], Ns=[3, 4, 5, 6, 7, 8], Ls=[4, 6, 8, 10, 12, 16],
                  S_specs=[("cup", 0), ("cup", 1), ("cup", 2), ("cup", 3), ("cup", 4), ("ico", 4), ("ico", 6),
                           ("ico", 8)], S_count_big=1, S_base_big=1, worker_timeout=1800),
