@@ -1,13 +1,14 @@
 """The batch / sweep layer: many grasps of one object under one contact model and task.
 
 Host: Qhull of every grasp in a thread pool (scipy's Qhull releases the GIL), eps and zones
-on the calling thread as the pool delivers the hulls.  Grasps are bucketed by their zone capacity (facets per zone, rounded up) so that
-one large hull does not inflate everyone's padding; each bucket runs through one jitted
-kernel in fixed-size sub-batches (padded, so the kernel compiles once per bucket shape).
-The sub-batches run in a thread of their own as soon as their grasps are prepared, while
-the pool goes on with the next grasps (_Schedule).  The pool, the kernel thread and the host
-buffers of the kernel calls (at most 128 MB) are kept from one batch to the next.  Every grasp gets a Status;
-nothing raises for a single bad grasp.
+on the calling thread as the pool delivers the hulls.  Grasps are bucketed by their zone
+capacity (facets per zone, rounded up) so that one large hull does not inflate everyone's
+padding; each bucket runs through one jitted kernel in fixed-size sub-batches (padded, so
+the kernel compiles once per bucket shape).  The sub-batches run in a thread of their own as
+soon as their grasps are prepared, while the pool goes on with the next grasps (_Schedule).
+The pool, the kernel thread and the host buffers of the kernel calls (at most 128 MB) are
+kept from one batch to the next.  Every grasp gets a Status; nothing raises for a single bad
+grasp.
 """
 from __future__ import annotations
 
@@ -347,7 +348,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         grasps are prepared (and, on small meshes, take a quarter of that near the end of the
         batch, so that the last call, which nothing overlaps, is short).
       threads: host threads for Qhull (default: the CPUs available, at most 8).  The pool, like
-        the kernel thread, is started once per process and kept for later calls.
+        the kernel thread, is kept for later calls (batches running at the same time, e.g. from
+        two threads, each get their own).
       chunk: vertices per finger tested per growth step.
       lanes: finger problems grown side by side in the lane kernel (growth.grow_many).  16 (with
         chunk 8): on 128 cup grasps 15-20% less kernel time than 8 lanes, about as fast as 24 or 32.
