@@ -978,7 +978,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
             return None
         return gws
 
-    with ThreadPoolExecutor(threads) as pool:
+    with _POOLS.lease("qhull", threads) as pool:   # the batches' Qhull pool, kept between calls
         while len(out) < count:
             n_draw = min(max(64, 4 * (count - len(out))), max_tries - tries)
             if n_draw <= 0:
