@@ -6,9 +6,10 @@ grasps; then the hull is retried with scipy's default merging, then joggled (``"
 the options used are recorded (DESIGN.md 5).
 
 ``qhull_facets`` is the Qhull run of ``scipy.spatial.ConvexHull`` without the volume and area
-that ConvexHull always adds (a facet-area pass that holds the GIL: on 252 cup grasps, 1.73 ->
-1.52 ms per hull on one thread, 1.13 -> 0.80 ms on two); it uses scipy's own wrapper class
-and falls back to ``ConvexHull`` where that is not available.
+that ConvexHull always adds (a facet-area pass that holds the GIL).  It calls the wrapper class
+ConvexHull itself uses (scipy private, read-only: nothing of scipy's is replaced or patched)
+and uses ``ConvexHull`` where that class is missing or has another signature, or where the
+caller asks for it (``bare=False``).
 """
 from __future__ import annotations
 
@@ -19,10 +20,14 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .errors import HullError
 
-try:  # the class ConvexHull runs Qhull with (private: its absence falls back to ConvexHull)
-    from scipy.spatial._qhull import _Qhull
-except ImportError:  # pragma: no cover - a scipy without it
-    _Qhull = None
+
+def _bare_qhull_class():
+    """scipy's Qhull wrapper class (what ConvexHull runs Qhull with), or None in a scipy without it."""
+    try:
+        from scipy.spatial._qhull import _Qhull
+    except ImportError:  # pragma: no cover - a scipy without it
+        return None
+    return _Qhull
 
 __all__ = ["GraspWrenchSpace", "grasp_wrench_space", "qhull_facets", "separated_from_origin",
            "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
@@ -64,26 +69,26 @@ class GraspWrenchSpace(NamedTuple):
         return int(self.A.shape[0])
 
 
-def qhull_facets(points: np.ndarray, options: Optional[str]) -> tuple:
+def qhull_facets(points: np.ndarray, options: Optional[str], bare: bool = True) -> tuple:
     """Triangulated hull facets of ``points`` (P, K) float64 by Qhull.
 
     The same Qhull run, options and outputs as ``scipy.spatial.ConvexHull(points,
     qhull_options=options)`` (``None``: scipy's default, "Qx" for K >= 5; "Qt" always added),
-    without its volume and area.
+    without its volume and area.  ``bare=False`` runs ``ConvexHull`` itself (the fallback).
     Returns:
       simplices: (H, K) point ids of each facet; equations: (H, K+1) outward unit normal and
       offset (n . w + d <= 0 inside), as ConvexHull's.
     Raises:
       QhullError or ValueError, as ConvexHull.
     """
-    global _Qhull
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    if _Qhull is not None:
+    qhull_class = _bare_qhull_class() if bare else None
+    if qhull_class is not None:
         opts = (b"Qx" if pts.shape[1] >= 5 else b"") if options is None else options.encode()
         try:
-            q = _Qhull(b"i", pts, opts, required_options=b"Qt")
-        except TypeError:  # pragma: no cover - another signature: use the public class from now on
-            _Qhull = None
+            q = qhull_class(b"i", pts, opts, required_options=b"Qt")
+        except TypeError:  # pragma: no cover - another signature: ConvexHull below
+            pass
         else:
             try:
                 q.triangulate()
@@ -129,8 +134,8 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
         A = -eq[:, :K]
         b = -eq[:, K]
         simplices = np.asarray(simplices, dtype=np.int64)
-        # the hull vertices, sorted: the points some facet holds (a count, not ConvexHull's
-        # np.unique, which sorts every facet's ids: 112 of 137 us here)
+        # the hull vertices, sorted: the points some facet holds (a count: np.unique, what
+        # ConvexHull uses, sorts every facet's ids, most of this step's cost)
         vertices = np.flatnonzero(np.bincount(simplices.ravel(), minlength=len(pts)))
         if not b.min() > FORCE_CLOSURE_EPS:
             # a flat point set has no interior, and its hull (joggled, or within Qhull's
@@ -146,7 +151,7 @@ def grasp_wrench_space(grasp_wrenches: np.ndarray, attempts: Optional[Sequence] 
 def _check_rank(pts: np.ndarray, errors: list) -> None:
     """HullError if the points (P, K) span fewer than K dimensions (their hull has no interior).
 
-    Checked only where the hull failed or is not force closure (an SVD, 20 us, 1% of a hull):
+    Checked only where the hull failed or is not force closure (an SVD, small next to a hull):
     a flat set makes Qhull fail ("initial simplex is flat") or, joggled, return a sliver.
     """
     K = pts.shape[1]
@@ -171,15 +176,12 @@ def separated_from_origin(points: np.ndarray, iterations: int = 20, rounds: int 
     Two ways of finding such an x, each checked by that same test, so neither can reject a
     force-closure grasp:
 
-    * Gilbert's minimum-norm-point iteration (Frank-Wolfe on |x|^2 over the hull), all grasps
-      at once: finds x quickly when the origin is clearly outside (most random grasps).  Its
-      later iterations prove few more than NNLS would anyway: 20 iterations (checked every 10)
-      take half the time of 100 and leave the final verdicts the same on the cup.
-    * ``exact``: for the grasps it leaves, the minimum-norm point itself, from one small
-      non-negative least-squares problem per grasp (scipy's NNLS, ~70 us).  Frank-Wolfe
-      converges slowly near the hull, and those grasps were the ones Qhull took longest on
-      (most fail Qhull's unmerged first attempt): on the cup at mu 0.2 it proves 80% of the
-      non-force-closure grasps Gilbert's iteration left, about half of Qhull's time there.
+    * Gilbert's minimum-norm-point iteration (``_gilbert``), all grasps at once: finds x
+      quickly when the origin is clearly outside (most random grasps); ``iterations`` in
+      blocks of ``rounds``, the grasps found after each block leaving the iteration.
+    * ``exact``: for the grasps it leaves, the minimum-norm point itself (``_min_norm_nnls``).
+      Frank-Wolfe converges slowly near the hull, and those grasps are also the ones Qhull is
+      slowest on (most fail Qhull's unmerged first attempt).
 
     What neither proves (force closure, or the origin on the hull's boundary) is left to Qhull.
 
@@ -193,11 +195,23 @@ def separated_from_origin(points: np.ndarray, iterations: int = 20, rounds: int 
     out = np.zeros(G, bool)
     if G == 0 or P.shape[1] == 0:
         return out
-    live = np.arange(G)
-    x = P.mean(axis=1)
-    # margin: the dot products are sums of K products of magnitude |x| max|w|
     scale = np.abs(P).max(axis=(1, 2))
+    # margin: the dot products are sums of K products of magnitude |x| max|w|
     tol = 1e-9 * scale
+    live = _gilbert(P, tol, iterations, rounds, out)
+    if exact and live.size:
+        _min_norm_nnls(P, scale, tol, live, out)
+    return out
+
+
+def _gilbert(P: np.ndarray, tol: np.ndarray, iterations: int, rounds: int, out: np.ndarray) -> np.ndarray:
+    """Gilbert's iteration (Frank-Wolfe on |x|^2 over each hull) for the grasps P (G, V, K).
+
+    Sets ``out`` (G,) where an iterate x separated the wrenches from the origin (by more than
+    ``tol`` (G,) times |x|); returns the ids of the grasps left, sorted.
+    """
+    live = np.arange(P.shape[0])
+    x = P.mean(axis=1)
     done_iters = 0
     while done_iters < iterations and live.size:
         Pl, xl, tl = P[live], x[live], tol[live]
@@ -215,24 +229,30 @@ def separated_from_origin(points: np.ndarray, iterations: int = 20, rounds: int 
         out[live[found]] = True
         x[live] = xl
         live = live[~found]
-    if exact and live.size:
-        from scipy.optimize import nnls
-        V, K = P.shape[1], P.shape[2]
-        # min |sum_i lam_i w_i|^2 over lam >= 0 with sum lam = 1, the constraint as a heavily
-        # weighted extra row (the exact weight does not matter: the result is only a candidate x)
-        rhs = np.zeros(K + 1)
-        rhs[K] = 10.0
-        A = np.empty((K + 1, V))
-        A[K] = 10.0
-        for g in live:
-            Pg = P[g]
-            if not scale[g] > 0:
-                continue
-            A[:K] = Pg.T / scale[g]
-            try:
-                lam = nnls(A, rhs)[0]
-            except (RuntimeError, ValueError):   # no convergence: leave it to Qhull
-                continue
-            xg = Pg.T @ lam
-            out[g] = (Pg @ xg).min() > tol[g] * np.linalg.norm(xg)
-    return out
+    return live
+
+
+def _min_norm_nnls(P: np.ndarray, scale: np.ndarray, tol: np.ndarray, live: np.ndarray, out: np.ndarray) -> None:
+    """The minimum-norm point of each grasp ``live`` of P (G, V, K) by one small NNLS problem;
+    sets ``out`` (G,) where it separates that grasp's wrenches from the origin.
+
+    min |sum_i lam_i w_i|^2 over lam >= 0 with sum lam = 1, the constraint as a heavily weighted
+    extra row (its weight does not matter: the result is only a candidate x, checked after).
+    """
+    from scipy.optimize import nnls
+    V, K = P.shape[1], P.shape[2]
+    rhs = np.zeros(K + 1)
+    rhs[K] = 10.0
+    A = np.empty((K + 1, V))
+    A[K] = 10.0
+    for g in live:
+        Pg = P[g]
+        if not scale[g] > 0:
+            continue
+        A[:K] = Pg.T / scale[g]
+        try:
+            lam = nnls(A, rhs)[0]
+        except (RuntimeError, ValueError):   # no convergence: leave it to Qhull
+            continue
+        xg = Pg.T @ lam
+        out[g] = (Pg @ xg).min() > tol[g] * np.linalg.norm(xg)

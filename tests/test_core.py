@@ -164,9 +164,9 @@ def test_gws_facets_and_incidence():
     assert gws.insphere_radius == pytest.approx(gws.b.min())
 
 
-def test_bare_qhull_is_convexhull_without_volume(monkeypatch):
+def test_bare_qhull_is_convexhull_without_volume():
     """gws.qhull_facets gives ConvexHull's facets exactly, for every option set the GWS tries
-    (and through ConvexHull itself when scipy's wrapper class is not there)."""
+    (and through ConvexHull itself, its fallback, with bare=False)."""
     from scipy.spatial import ConvexHull, QhullError
     from icr_jax import gws as gmod
 
@@ -178,8 +178,6 @@ def test_bare_qhull_is_convexhull_without_volume(monkeypatch):
     grasps = np.concatenate([icr.random_grasps(obj, c, 4, 12, seed=3), raw])
     seen = set()
     for bare in (True, False):
-        if not bare:
-            monkeypatch.setattr(gmod, "_Qhull", None)
         for g in grasps:
             pts = np.asarray(W[g], np.float64).reshape(-1, 6)
             for opts in ("Q0", None, "QJ"):
@@ -187,10 +185,10 @@ def test_bare_qhull_is_convexhull_without_volume(monkeypatch):
                     ref = ConvexHull(pts, qhull_options=opts)
                 except QhullError:
                     with pytest.raises(QhullError):
-                        gmod.qhull_facets(pts, opts)
+                        gmod.qhull_facets(pts, opts, bare=bare)
                     seen.add(("fail", opts))
                     continue
-                simp, eq = gmod.qhull_facets(pts, opts)
+                simp, eq = gmod.qhull_facets(pts, opts, bare=bare)
                 np.testing.assert_array_equal(simp, ref.simplices)
                 np.testing.assert_array_equal(eq, ref.equations)
                 seen.add(("ok", opts))
