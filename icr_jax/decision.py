@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LP_THRESHOLD", "TESTS", "band_for", "thresholds", "column_passes", "column_fails",
+__all__ = ["LP_THRESHOLD", "TESTS", "band_for", "thresholds", "column_passes", "column_fails", "column_may_pass",
            "zone_passes", "zone_fails", "vertex_passes", "vertex_decided"]
 
 LP_THRESHOLD = 1e-9
@@ -56,6 +56,11 @@ def column_passes(colmax, tp):
 def column_fails(colmax, tf):
     """A column above tf on some row cannot satisfy the zone (with the margin: certainly)."""
     return colmax > tf
+
+
+def column_may_pass(colmax, tf):
+    """The complement of ``column_fails``: a column not (yet) above tf."""
+    return colmax <= tf
 
 
 def zone_passes(colmax, tp, axis=-1):
