@@ -15,6 +15,10 @@ reruns (jax-md style), so results are never silently truncated.
 chunks, so memory stays bounded); ``connected_component`` then gives the seed's component.
 This is the dense strategy (for ``explore="all"``, and a cross-check of the frontier one).
 
+``grow_native`` (growth_native.py, also served from this module) is the same growth one
+problem and one vertex at a time, for the primitive test on the CPU.  Every kernel applies
+the decision rule of decision.py and the host overrides through ``_verdict``.
+
 Undecided vertices (see inclusion.py) are decided on the host and the growth is rerun with
 ``overrides`` (0 unknown, 1 pass, 2 fail).  A pessimistic run stops at undecided vertices
 (fewest host decisions); an optimistic run grows through them, so it discovers every vertex
