@@ -9,12 +9,14 @@ _xla_flags.request()  # before anything starts JAX
 
 from .batch import BatchResult, compute_icr_batch, random_grasps
 from .cache import enable_compilation_cache
+from .engine import Engine, EngineCache
 from .contact import Frictional, Frictionless, SoftFinger
 from .errors import (CapacityError, HullError, ICRError, InvalidContactError, InvalidGraspError,
                      InvalidMeshError, InvalidOptionError, InvalidTaskError, NotForceClosureError,
-                     TWSNotContainedError)
+                     TWSNotContainedError, SweepError)
 from .gws import GraspWrenchSpace, grasp_wrench_space
 from .icr import compute_icr
+from .method import Method
 from .mesh import GraspObject, from_arrays, from_trimesh, load_object
 from .planar import ellipse, planar_object
 from .result import ICRResult, Status
@@ -32,6 +34,7 @@ __all__ = [
     "planar_object", "ellipse",
     "grasp_wrench_space", "GraspWrenchSpace",
     "compute_icr", "ICRResult", "Status", "compute_icr_batch", "BatchResult", "random_grasps",
+    "Engine", "EngineCache", "Method",
     "ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError", "InvalidTaskError",
-    "InvalidOptionError", "NotForceClosureError", "TWSNotContainedError", "HullError", "CapacityError",
+    "InvalidOptionError", "NotForceClosureError", "TWSNotContainedError", "HullError", "CapacityError", "SweepError",
 ]

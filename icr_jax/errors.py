@@ -57,7 +57,10 @@ class HullError(ICRError):
 
 
 class CapacityError(ICRError):
-    """A static capacity was too small (reported as an overflow flag and re-allocated internally)."""
+    """A kernel capacity the caller fixed is too small for a grasp.
+
+    Raised when a growth queue overflows at ``Method.max_queue_capacity`` (below that bound the
+    engine re-allocates a larger queue and reruns, as an overflow flag asks it to)."""
 
 
 class InvalidOptionError(ICRError):
@@ -66,3 +69,15 @@ class InvalidOptionError(ICRError):
 
 class SweepError(ICRError):
     """A sweep folder holds a sweep with other arguments, or files that cannot be read (icr_jax.sweep)."""
+
+
+def error_for(status, message: str, insphere_radius: float = float("nan")) -> ICRError:
+    """The ICRError subclass that reports a non-OK :class:`~icr_jax.result.Status`."""
+    from .result import Status
+
+    status = Status(int(status))
+    if status == Status.NOT_FORCE_CLOSURE:
+        return NotForceClosureError(message, float(insphere_radius))
+    if status == Status.TWS_NOT_CONTAINED:
+        return TWSNotContainedError(message)
+    return {Status.HULL_FAILED: HullError, Status.INVALID_GRASP: InvalidGraspError}.get(status, ICRError)(message)

@@ -1,4 +1,10 @@
-"""Stage 6: the entry point.  mesh -> wrenches -> GWS and zones (host) -> tests and growth (jit) -> result."""
+"""Stage 6: the entry point and the host steps around the kernels.
+
+mesh -> wrenches -> GWS and zones (host) -> tests and growth (jit) -> result.  Here: option
+and grasp checks, the host preparation of one grasp (PreparedGrasp), the device tables, the
+decision band, and the host float64 certification of what the device left undecided.
+``compute_icr`` runs one grasp through the engine's batch path (engine.Engine).
+"""
 from __future__ import annotations
 
 import math
@@ -15,6 +21,7 @@ from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError
                      InvalidOptionError,
                      InvalidTaskError, NotForceClosureError, TWSNotContainedError)
 from .gws import GraspWrenchSpace, grasp_wrench_space
+from .method import STRATEGIES
 from .inclusion import TESTS, band_for, decide_host, primitive_host
 from .mesh import GraspObject
 from .result import ICRResult, Status
@@ -25,12 +32,10 @@ from .zones import SearchZones, search_zones
 __all__ = ["compute_icr", "prepare_grasp", "PreparedGrasp", "EXPLORES", "check_grasp"]
 
 EXPLORES = ("connected", "all")
-# Growth first stops at undecided vertices (fewest host decisions: measured 40% fewer on cup
-# grasps); if a second pass still finds new ones, it grows through them optimistically, which
+# Growth first stops at undecided vertices (the fewest host decisions); if a second pass still finds new ones, it grows through them optimistically, which
 # discovers every vertex that can matter, so one more pass is exact (growth.py).
 PESSIMISTIC_RUNS = 2
 MAX_RUNS = PESSIMISTIC_RUNS + 2
-STRATEGIES = ("auto", "frontier", "dense")
 
 
 def default_contact() -> Frictional:
@@ -180,20 +185,16 @@ def float_dtype(dtype=None):
 
 
 def device_tables(obj: GraspObject, contact: ContactModel, dtype):
-    """(W (S+1, M, K), nbr (S+1, D) int32, wrench scale) on the device, cached per contact and dtype."""
-    cache = obj.__dict__.setdefault("_device_cache", {})
-    key = (contact, jnp.dtype(dtype).name)
-    hit = cache.get(key)
-    if hit is None:
-        W64 = wrench_table(obj, contact)
-        S, M, K = W64.shape
-        Wp = np.concatenate([W64, np.zeros((1, M, K))], axis=0)
-        nb = obj.neighbor_table()
-        nbp = np.concatenate([nb, np.full((1, nb.shape[1]), S, np.int32)], axis=0)
-        scale = float(np.linalg.norm(W64, axis=-1).max())
-        hit = (jnp.asarray(Wp, dtype=dtype), jnp.asarray(nbp, dtype=jnp.int32), scale)
-        cache[key] = hit
-    return hit
+    """(W (S+1, M, K), nbr (S+1, D) int32, wrench scale) on the device: the wrench and neighbour
+    tables with a sentinel row S (zero wrenches; neighbours all S).  Not cached here: an
+    :class:`~icr_jax.engine.Engine` keeps its own."""
+    W64 = wrench_table(obj, contact)
+    S, M, K = W64.shape
+    Wp = np.concatenate([W64, np.zeros((1, M, K))], axis=0)
+    nb = obj.neighbor_table()
+    nbp = np.concatenate([nb, np.full((1, nb.shape[1]), S, np.int32)], axis=0)
+    scale = float(np.linalg.norm(W64, axis=-1).max())
+    return jnp.asarray(Wp, dtype=dtype), jnp.asarray(nbp, dtype=jnp.int32), scale
 
 
 def decision_band(dtype, wscale: float, eps: np.ndarray) -> float:
@@ -300,97 +301,6 @@ def finish_problems(test: str, W64: np.ndarray, zones_of, ok: np.ndarray, und: n
     return again, host, lp
 
 
-def _grow(test, explore, strategy, Wd, nbd, seeds, A, e, overrides, band, S, queue_capacity, chunk,
-          optimistic=True):
-    """One device pass.  Returns (member (N,S) np bool, undecided (N,S) np bool)."""
-    if explore == "connected" and strategy == "frontier":
-        Q = queue_capacity
-        while True:
-            g = _growth.grow_connected(Wd, nbd, seeds, A, e, overrides, band, test=test,
-                                       queue_capacity=Q, chunk=chunk, optimistic=optimistic)
-            if not bool(np.any(g.overflow)):
-                return np.asarray(g.member), np.asarray(g.undecided), Q
-            Q = min(4 * Q, S)  # the queue never holds more than S ids, so this terminates
-    ok, und = _growth.decide_all(Wd, A, e, overrides, band, test=test)
-    ok, und = np.asarray(ok)[:, :S], np.asarray(und)[:, :S]
-    return ok, und, queue_capacity
-
-
-def _finish(test, explore, strategy, ok, nbd, seeds):
-    if explore == "all":
-        m = ok.copy()
-        m[np.arange(len(seeds)), np.asarray(seeds)] = True
-        return m
-    if strategy == "frontier":
-        return ok
-    return np.asarray(_growth.connected_component(jnp.asarray(ok), nbd, seeds))
-
-
-def run_prepared(obj, contact, prep: PreparedGrasp, test, explore, strategy, dtype, chunk=8,
-                 queue_capacity=None):
-    """Device pass(es) plus host re-decisions for one prepared OK grasp.
-
-    Returns (masks (N, S) bool, host decisions, lp solves, kernel seconds, host seconds).
-    """
-    Wd, nbd, wscale = device_tables(obj, contact, dtype)
-    W64 = wrench_table(obj, contact)
-    S = obj.num_points
-    N = len(prep.grasp)
-    zones = prep.zones
-    band = decision_band(dtype, wscale, prep.eps)
-    A, e = zones.gather(dtype)
-    A, e = jnp.asarray(A), jnp.asarray(e)
-    seeds = jnp.asarray(prep.grasp, jnp.int32)
-    overrides = np.zeros((N, S + 1), np.int8)
-    # start from the largest queue this object needed so far (re-allocating costs a pass)
-    Q = queue_capacity or obj.__dict__.get("_queue_capacity", min(S, 2048))
-    t_kernel = t_host = 0.0
-    n_host = n_lp = 0
-    for attempt in range(MAX_RUNS):
-        optimistic = attempt >= PESSIMISTIC_RUNS
-        t0 = time.perf_counter()
-        ok, und, Q = _grow(test, explore, strategy, Wd, nbd, seeds, A, e, jnp.asarray(overrides), band, S, Q,
-                           chunk, optimistic=optimistic)
-        if queue_capacity is None and Q > obj.__dict__.get("_queue_capacity", 0):
-            obj.__dict__["_queue_capacity"] = Q
-        t_kernel += time.perf_counter() - t0
-        if not und.any():
-            break
-        t0 = time.perf_counter()
-        if explore == "connected" and strategy == "frontier" and not optimistic:
-            # finish each problem on the host; only those that would take too many host tests
-            # run again on the device
-            ok = np.array(ok)
-            again, host, lp = finish_problems(test, W64, lambda f: (zones, f), ok, und, overrides,
-                                              obj.indptr, obj.indices)
-            n_host += int(host.sum())
-            n_lp += int(lp.sum())
-            t_host += time.perf_counter() - t0
-            if not again.any():
-                break
-            continue
-        pairs = np.argwhere(und)
-        decided, k = resolve_on_host(test, W64, zones, pairs)
-        for n, s, passes in decided:
-            overrides[n, s] = _growth.PASS if passes else _growth.FAIL
-        n_host += len(decided)
-        n_lp += k
-        t_host += time.perf_counter() - t0
-        if explore == "all" or strategy == "dense":
-            ok = np.where(overrides[:, :S] == _growth.PASS, True, np.where(overrides[:, :S] == _growth.FAIL, False, ok))
-            break
-        # the run treated undecided vertices as passing (optimistic) or failing: if the host
-        # agrees on all of them, that run's regions are already exact
-        if all(passes == optimistic for _, _, passes in decided):
-            break
-    else:  # pragma: no cover - two runs always suffice (see growth.py)
-        raise RuntimeError("growth did not settle after host re-decisions")
-    t0 = time.perf_counter()
-    masks = _finish(test, explore, strategy, ok, nbd, seeds)
-    t_kernel += time.perf_counter() - t0
-    return masks, n_host, n_lp, t_kernel, t_host
-
-
 def _describe_contact(obj, contact) -> dict:
     """contact.describe(), with the cone a planar object actually gets (always 2 edges)."""
     d = contact.describe()
@@ -418,25 +328,9 @@ def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
     return d
 
 
-def make_result(obj, prep, masks, conds, timing, n_host=0, n_lp=0) -> ICRResult:
-    N, S = len(prep.grasp), obj.num_points
-    if masks is None:
-        masks = np.zeros((N, S), bool)
-    regions = tuple(np.flatnonzero(m).astype(np.int64) for m in masks)
-    gws = prep.gws
-    return ICRResult(
-        regions=regions, masks=masks, sizes=masks.sum(axis=1).astype(np.int64), grasp=prep.grasp,
-        status=prep.status, insphere_radius=gws.insphere_radius if gws is not None else math.nan,
-        tws_radius=prep.tws_radius, qhull_options=gws.qhull_options if gws is not None else "",
-        num_facets=gws.num_facets if gws is not None else 0,
-        num_zones=prep.zones.count if prep.zones is not None else np.zeros(N, np.int64),
-        host_decisions=n_host, lp_solves=n_lp, conditions=conds, timing_s=timing, message=prep.message,
-        gws=gws)
-
-
 def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
                 tws: Optional[TaskWrenchSpace] = None, test: str = "primitive", explore: str = "connected",
-                strategy: str = "auto", throw: bool = True, chunk: int = 8, dtype=None) -> ICRResult:
+                throw: bool = True, dtype=None, *, method=None, engines=None, **knobs) -> ICRResult:
     """Independent contact regions of one grasp.
 
     Args:
@@ -447,33 +341,20 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
       test: "primitive" (paper Alg. 3) or "lp" (Alg. 2, exact: decisions equal HiGHS's).
       explore: "connected" (each region is the component of qualifying vertices holding its
         seed, as the paper's BFS) or "all" (every qualifying vertex, plus the seed).
-      strategy: "frontier" (test only the growing regions' neighbours; default for "connected"),
-        "dense" (test every vertex, then components; default for "all"), or "auto".
       throw: raise an ICRError when the grasp is not force closure, its hull fails or the TWS
         is not contained; with ``throw=False`` a result with that ``status`` and empty regions.
-      chunk: vertices per finger tested per growth step.
       dtype: device dtype, float32 (default) or float64; the regions are the same either way.
+      method, engines, knobs: as :func:`icr_jax.compute_icr_batch` (one grasp per kernel call
+        unless ``batch_size`` says otherwise).  The grasp runs through the batch path: the same
+        kernels and certification as ``compute_icr_batch``.
     Returns:
       ICRResult.
     """
-    t_start = time.perf_counter()
-    contact = default_contact() if contact is None else contact
-    tws = default_tws() if tws is None else tws
-    check_options(contact, tws, test, explore, strategy, obj)
-    g = check_grasp(obj, grasp)
-    if strategy == "auto":
-        strategy = "frontier" if explore == "connected" else "dense"
-    dtype = float_dtype(dtype)
-    W64 = wrench_table(obj, contact)
-    prep = prepare_grasp(W64, g, tws)
-    conds = conditions(obj, contact, tws, test, explore, dtype, g)
-    conds["qhull_options"] = prep.gws.qhull_options if prep.gws is not None else ""
-    timing = {"hull": prep.seconds, "kernel": 0.0, "host": 0.0}
-    if prep.status != Status.OK:
-        if throw:
-            raise_for(prep)
-        timing["total"] = time.perf_counter() - t_start
-        return make_result(obj, prep, None, conds, timing)
-    masks, n_host, n_lp, tk, th = run_prepared(obj, contact, prep, test, explore, strategy, dtype, chunk)
-    timing.update(kernel=tk, host=th, total=time.perf_counter() - t_start)
-    return make_result(obj, prep, masks, conds, timing, n_host, n_lp)
+    from .engine import default_engines
+    from .method import Method
+
+    if not isinstance(obj, GraspObject):
+        raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
+    method = Method.of(Method(batch_size=1) if method is None else method, **knobs)
+    engine = (default_engines if engines is None else engines).get(obj, contact, method)
+    return engine.icr(grasp, tws, test, explore, throw, dtype)

@@ -1,13 +1,20 @@
-"""Results of an ICR computation and their status codes."""
+"""Results of an ICR computation and their status codes.
+
+:class:`ICRResult` (one grasp) and :class:`BatchResult` (B grasps) are frozen dataclasses
+registered as JAX pytrees: their arrays are the leaves, the strings and the parameter and
+timing dicts are static metadata.  Region lists are derived from the masks once and cached.
+"""
 from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 from typing import Any, Optional
 
+import jax
 import numpy as np
 
-__all__ = ["Status", "ICRResult"]
+__all__ = ["Status", "ICRResult", "BatchResult"]
 
 
 class Status(enum.IntEnum):
@@ -24,12 +31,26 @@ class Status(enum.IntEnum):
         return self.name.lower()
 
 
+def _regions_of(masks: np.ndarray) -> tuple:
+    """N sorted int64 vertex-id arrays, one per row of ``masks`` (N, S)."""
+    return tuple(np.flatnonzero(m).astype(np.int64) for m in np.asarray(masks))
+
+
+def _pytree(cls, meta: tuple):
+    """Register dataclass ``cls`` as a pytree with the fields in ``meta`` as static metadata."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    jax.tree_util.register_dataclass(cls, data_fields=[n for n in names if n not in meta],
+                                     meta_fields=[n for n in names if n in meta])
+    return cls
+
+
+@functools.partial(_pytree, meta=("status", "qhull_options", "num_facets", "host_decisions",
+                                  "lp_solves", "conditions", "timing_s", "message", "gws"))
 @dataclasses.dataclass(frozen=True, eq=False)
 class ICRResult:
     """Independent contact regions of one grasp.
 
     Attributes:
-      regions: tuple of N sorted int64 arrays of vertex ids (the seed included); empty if not OK.
       masks: (N, S) bool region masks.
       sizes: (N,) int region sizes.
       grasp: (N,) int the seed vertex ids.
@@ -43,9 +64,11 @@ class ICRResult:
       timing_s: seconds spent in "hull" (Qhull, eps, zones), "kernel" (jitted tests and growth,
         compile included on a first call), "host" (host re-decisions), "total".
       message: why the status is not OK.
+      gws: the grasp's GraspWrenchSpace, or None where no hull was built.
+    The property ``regions`` gives N sorted int64 arrays of vertex ids (the seed included;
+    empty if not OK), computed from ``masks`` once.
     """
 
-    regions: tuple
     masks: np.ndarray
     sizes: np.ndarray
     grasp: np.ndarray
@@ -61,6 +84,11 @@ class ICRResult:
     timing_s: dict
     message: str = ""
     gws: Optional[Any] = None
+
+    @functools.cached_property
+    def regions(self) -> tuple:
+        """N sorted int64 arrays of vertex ids, one per finger (empty where status != OK)."""
+        return _regions_of(self.masks)
 
     @property
     def ok(self) -> bool:
@@ -81,7 +109,7 @@ class ICRResult:
             "regions": [[int(v) for v in r] for r in self.regions],
             "num_points": self.num_points,
             "sizes": [int(x) for x in self.sizes],
-            "status": self.status.label,
+            "status": Status(self.status).label,
             "message": self.message,
             "insphere_radius": _num(self.insphere_radius),
             "tws_radius": _num(self.tws_radius),
@@ -93,6 +121,76 @@ class ICRResult:
             "conditions": self.conditions,
             "timing_s": {k: float(v) for k, v in self.timing_s.items()},
         }
+
+
+@functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "timing_s"))
+@dataclasses.dataclass(frozen=True, eq=False)
+class BatchResult:
+    """Results of a batch of B grasps with N fingers on an object with S vertices.
+
+    Attributes:
+      grasps: (B, N) int64 seeds.
+      status: (B,) int8 :class:`Status` codes.
+      masks: (B, N, S) bool region masks (all False where status != OK).
+      sizes: (B, N) int64 region sizes.
+      insphere_radius: (B,) GWS insphere radii (nan where no hull).
+      tws_radius: (B,) spherical TWS radii (nan for discrete TWS or no hull).
+      num_facets: (B,) GWS facets (0 where no hull).  num_zones: (B, N) search zones per finger.
+      host_decisions: (B,) vertices re-decided on the host; lp_solves: (B,) HiGHS solves.
+      qhull_options: tuple of B option strings.
+      messages: tuple of B strings, why a status is not OK ("" if OK).
+      conditions: the parameters (JSON-ready).
+      timing_s: seconds in "hull" (wall time of the host preparation: Qhull, eps and zones,
+        all threads), "kernel", "host", "total", and "compile" (kernel time of the calls that
+        compiled a new kernel shape, included in "kernel").  The kernels run while the host
+        prepares the next grasps, so "hull" + "kernel" + "host" can exceed "total".
+    """
+
+    grasps: np.ndarray
+    status: np.ndarray
+    masks: np.ndarray
+    sizes: np.ndarray
+    insphere_radius: np.ndarray
+    tws_radius: np.ndarray
+    num_facets: np.ndarray
+    num_zones: np.ndarray
+    host_decisions: np.ndarray
+    lp_solves: np.ndarray
+    qhull_options: tuple
+    messages: tuple
+    conditions: dict
+    timing_s: dict
+
+    @functools.cached_property
+    def regions(self) -> tuple:
+        """B tuples of N sorted int64 arrays (empty arrays where status != OK), built once."""
+        return tuple(_regions_of(g) for g in self.masks)
+
+    @property
+    def num_points(self) -> np.ndarray:
+        """(B,) total ICR points per grasp."""
+        return self.sizes.sum(axis=1)
+
+    def __len__(self) -> int:
+        return len(self.status)
+
+    def result(self, i: int, throw: bool = False) -> ICRResult:
+        """Grasp ``i`` as an :class:`ICRResult`; with ``throw``, its status's ICRError subclass
+        (NotForceClosureError, HullError, ...) is raised where the status is not OK."""
+        from .errors import error_for
+
+        status = Status(int(self.status[i]))
+        if throw and status != Status.OK:
+            raise error_for(status, self.messages[i], self.insphere_radius[i])
+        conds = dict(self.conditions, grasp=[int(x) for x in self.grasps[i]], qhull_options=self.qhull_options[i])
+        conds.pop("num_grasps", None)
+        return ICRResult(
+            masks=self.masks[i], sizes=self.sizes[i], grasp=self.grasps[i], status=status,
+            insphere_radius=float(self.insphere_radius[i]), tws_radius=float(self.tws_radius[i]),
+            qhull_options=self.qhull_options[i], num_facets=int(self.num_facets[i]),
+            num_zones=self.num_zones[i], host_decisions=int(self.host_decisions[i]),
+            lp_solves=int(self.lp_solves[i]), conditions=conds, timing_s=dict(self.timing_s),
+            message=self.messages[i])
 
 
 def _num(x):

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import batch as batch_mod
 from icr_jax import data
 from icr_jax import growth
 from icr_jax import icr as core
@@ -92,25 +91,14 @@ def ref(cup):
 TINY_Q = 16
 
 
-def test_run_prepared_reallocates_a_tiny_queue(cup, ref, monkeypatch):
+def test_compute_icr_reallocates_a_tiny_queue(cup, ref):
     contact, tws, want = ref
-    prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), tws)
-    seen = []
-    real = growth.grow_connected
-
-    def spy(*a, **kw):
-        g = real(*a, **kw)
-        seen.append((kw["queue_capacity"], bool(np.any(g.overflow))))
-        return g
-
-    monkeypatch.setattr(growth, "grow_connected", spy)
-    masks = core.run_prepared(cup, contact, prep, "primitive", "connected", "frontier", core.float_dtype(None),
-                              queue_capacity=TINY_Q)[0]
-    assert seen[0] == (TINY_Q, True), seen            # the tiny queue overflowed ...
-    assert not seen[-1][1] and seen[-1][0] > TINY_Q    # ... and a larger one was allocated
-    caps = [q for q, _ in seen]
-    assert caps == sorted(caps)
-    np.testing.assert_array_equal(masks, want.masks)   # the final regions are exact
+    with icr.Engine(cup, contact, icr.Method(batch_size=1, kernel="lanes", lanes=4, queue_capacity=TINY_Q)) as eng:
+        res = eng.icr(data.CUP_GRASP, tws)
+        assert eng.queue_capacity > TINY_Q                # the tiny queue overflowed and grew
+        shapes = eng.registry.shapes()
+    assert {k.queue for k in shapes} >= {TINY_Q, eng.queue_capacity}   # both capacities ran
+    np.testing.assert_array_equal(res.masks, want.masks)   # the final regions are exact
 
 
 def test_grow_many_flags_overflow_instead_of_truncating(cup, ref):
@@ -136,20 +124,13 @@ def test_grow_many_flags_overflow_instead_of_truncating(cup, ref):
         np.testing.assert_array_equal(m_ample, want.masks)
 
 
-def test_batch_reallocates_a_tiny_queue(cup, ref, monkeypatch):
+def test_batch_reallocates_a_tiny_queue(cup, ref):
     contact, tws, want = ref
-    init = batch_mod._Runner.__init__
-    runners = []
-
-    def tiny(self, *a, **kw):
-        init(self, *a, **kw)
-        self.Q = TINY_Q
-        runners.append(self)
-
-    monkeypatch.setattr(batch_mod._Runner, "__init__", tiny)
-    b = icr.compute_icr_batch(cup, [list(data.CUP_GRASP)], contact=contact, tws=tws, batch_size=1, lanes=4)
-    assert runners and runners[0].Q > TINY_Q, "the batch runner never grew its queue"
+    engine = icr.Engine(cup, contact, icr.Method(batch_size=1, lanes=4, queue_capacity=TINY_Q))
+    b = engine.run([list(data.CUP_GRASP)], tws)
+    assert engine.queue_capacity > TINY_Q, "the engine never grew its queue"
     np.testing.assert_array_equal(b.masks[0], want.masks)
+    engine.close()
 
 
 @pytest.mark.parametrize("name, value", [("queue_capacity", 0), ("lanes", 0), ("chunk", 0), ("chunk", 1.5)])

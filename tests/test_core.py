@@ -321,8 +321,8 @@ def test_frontier_equals_dense_and_overflow_reallocates():
                                 jnp.zeros((4, obj.num_points + 1), jnp.int8),
                                 core.decision_band(dtype, ws, prep.eps), test="primitive", queue_capacity=4)
     assert bool(np.any(out.overflow))
-    masks, *_ = core.run_prepared(obj, c, prep, "primitive", "connected", "frontier", dtype, queue_capacity=4)
-    np.testing.assert_array_equal(masks, a.masks)
+    small = icr.compute_icr(obj, g, contact=c, strategy="frontier", kernel="lanes", queue_capacity=4)
+    np.testing.assert_array_equal(small.masks, a.masks)
 
 
 def test_connected_is_within_all_and_seeds_included():

@@ -161,7 +161,8 @@ def test_regions_same_without_host_completion(cup, monkeypatch, test):
 # ----------------------------------------------------------------------------- the zone table
 
 def _problems(cup, count, seed, dtype=np.float32):
-    from icr_jax.batch import device_tables, prepare_batch
+    from icr_jax.batch import prepare_batch
+    from icr_jax.icr import device_tables
     grasps = icr.random_grasps(cup, CONTACT, 4, count, seed=seed)
     preps = prepare_batch(cup, grasps, CONTACT, TWS, None, None)
     Wd, nbd, wscale = device_tables(cup, CONTACT, dtype)

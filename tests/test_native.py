@@ -77,9 +77,9 @@ def test_turned_off_or_too_late_means_lanes():
     flags, native = eval(_run(PROBE, {"ICR_JAX_NATIVE_LOOPS": "0"}))
     assert flags is None and native is False
     code = ("import jax, jax.numpy as jnp; jnp.zeros(1); import os, icr_jax; "
-            "from icr_jax.batch import _native_kernel; from icr_jax.xla_flags import native_loops; "
+            "from icr_jax.xla_flags import native_loops; "
             "print(repr((os.environ.get('XLA_FLAGS'), native_loops(), "
-            "_native_kernel('auto', 'primitive', 'connected', 'frontier'))))")
+            "icr_jax.Method().plan('primitive', 'connected').native)))")
     flags, native, chosen = eval(_run(code, {}))
     assert flags is None and native is False and chosen is False
 
@@ -154,20 +154,20 @@ def test_batch_native_equals_lanes_and_compute_icr(name, mu, L):
         assert [set(map(int, x)) for x in r.regions] == [set(map(int, x)) for x in b.regions[i]]
 
 
-def test_batch_native_after_reallocation(monkeypatch):
+def test_batch_native_after_reallocation():
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.8, edges=8, centre_wrench=True)
     g = icr.random_grasps(obj, c, 4, 6, seed=2)
     a = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="lanes")
-    from icr_jax import batch
-    orig = batch._Runner.__init__
-
-    def small_queue(self, *args, **kw):
-        orig(self, *args, **kw)
-        self.Q = 8                     # overflows at once: the runner must grow it and rerun
-    monkeypatch.setattr(batch._Runner, "__init__", small_queue)
-    b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="native")
+    # a queue of 8 overflows at once: the engine must grow it and rerun
+    with icr.Engine(obj, c, icr.Method(kernel="native", queue_capacity=8)) as engine:
+        b = engine.run(g, TWS)
+        assert engine.queue_capacity > 8
     np.testing.assert_array_equal(a.masks, b.masks)
+    # a bound the caller fixed too small is reported, not silently exceeded
+    with pytest.raises(icr.CapacityError, match="max_queue_capacity"):
+        icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="native", queue_capacity=8,
+                              max_queue_capacity=8)
 
 
 def test_kernel_option_errors():

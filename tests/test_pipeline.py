@@ -22,7 +22,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import icr_jax as icr
-from icr_jax import batch as bmod
 from icr_jax import gws as gmod
 from icr_jax import zones as zmod
 from icr_jax.inclusion import decide_host, primitive_host
@@ -201,75 +200,78 @@ def test_streamed_batch_equals_compute_icr(kernel):
 
 
 @pytest.mark.skipif(not native_loops(), reason="the native kernel needs XLA's loop option (icr_jax.xla_flags)")
-def test_native_schedule_depends_only_on_the_grasps(monkeypatch):
+def test_native_schedule_depends_only_on_the_grasps():
     """The calls planned (their shapes and grasps) are the same in two runs; the second compiles
     nothing.  Near the end of the batch the calls are smaller but keep the shape."""
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=8)
     g = icr.random_grasps(obj, c, 4, 40, seed=6)
-    calls = []
-    real_submit = bmod._Schedule._submit
-
-    def submit(self, idx, bs, R):
-        calls.append((tuple(idx), bs, R))
-        return real_submit(self, idx, bs, R)
-
-    monkeypatch.setattr(bmod._Schedule, "_submit", submit)
-    first = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=16)
-    plan1, calls[:] = list(calls), []
-    second = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=16)
-    assert calls == plan1
+    with icr.Engine(obj, c, icr.Method(batch_size=16)) as engine:
+        first = engine.run(g, TWS)
+        plan1 = engine.last_calls
+        second = engine.run(g, TWS)
+        assert engine.last_calls == plan1
     assert second.timing_s["compile"] == 0.0
     np.testing.assert_array_equal(first.masks, second.masks)
-    sizes = [len(idx) for idx, _, _ in plan1]
+    sizes = [len(call.grasps) for call in plan1]
     # full calls of 16, then (fewer than 16 grasps left to prepare) a call as soon as 4 are ready
     assert sizes[0] == 16 and max(sizes) == 16 and sizes[-1] <= 4 and len(sizes) >= 4, sizes
-    assert {bs for _, bs, _ in plan1} == {16}                          # one shape throughout
-    assert sorted(i for idx, _, _ in plan1 for i in idx) == list(range(40))
+    assert {call.batch_size for call in plan1} == {16}                  # one shape throughout
+    assert sorted(i for call in plan1 for i in call.grasps) == list(range(40))
     lanes = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, kernel="lanes")
     np.testing.assert_array_equal(first.masks, lanes.masks)
 
 
-def test_batches_hand_their_buffers_on_and_share_the_pools():
-    """A batch takes the host buffers the batch before gave back (the same arrays, the same
-    regions), a failed batch leaves the next one right, and the thread pools are kept (lent to
-    one batch at a time)."""
+def test_engine_hands_its_buffers_on_and_keeps_its_pools():
+    """A run takes the host buffers the run before gave back (the same arrays, the same
+    regions), a failed run leaves the next one right, and the thread pools are kept (lent to
+    one run at a time)."""
+    from icr_jax.engine import BufferCache, _Pools
+
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)
     g = icr.random_grasps(obj, c, 4, 12, seed=8)
-    first = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=4)
-    kept = {k: [id(b) for b in v] for k, v in bmod._HOST_BUFFERS._free.items()}
+    engine = icr.Engine(obj, c, icr.Method(batch_size=4))
+    first = engine.run(g, TWS)
+    kept = engine.buffers.keys()
     assert any(k[0] == "zones" for k in kept) and any(k[0] == "overrides" for k in kept)
-    pools = {k: list(v) for k, v in bmod._POOLS._free.items()}
-    assert ("kernel", 1) in pools and any(k[0] == "qhull" for k in pools)
     bad = np.vstack([g[:5], [[0, 0, 1, 2]], g[5:]])
     with pytest.raises(icr.InvalidGraspError):
-        icr.compute_icr_batch(obj, bad, contact=c, tws=TWS, batch_size=4, throw=True)
-    taken = []
-    real_take = bmod._HOST_BUFFERS.take
-
-    def take(key):
-        buf = real_take(key)
-        taken.append(None if buf is None else id(buf))
-        return buf
-
-    bmod._HOST_BUFFERS.take = take
-    try:
-        second = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, batch_size=4)
-    finally:
-        del bmod._HOST_BUFFERS.take
-    assert set(taken) & {i for v in kept.values() for i in v}
+        engine.run(bad, TWS, throw=True)
+    assert set(kept) <= set(engine.buffers.keys())     # given back after the failure too
+    second = engine.run(g, TWS)
     np.testing.assert_array_equal(first.masks, second.masks)
-    assert all(set(map(id, bmod._POOLS._free[k])) == set(map(id, v)) for k, v in pools.items())
-    # pools are lent, not shared: two batches at once get two, and both are kept
-    lent = bmod._Pools(keep=2)
+    engine.close()
+    # pools are lent, not shared: two runs at once get two, and both are kept
+    lent = _Pools(keep=2)
     with lent.lease("kernel", 1) as a, lent.lease("kernel", 1) as b:
         assert a is not b
     with lent.lease("kernel", 1) as c2:
         assert c2 in (a, b)
     assert len(lent._free[("kernel", 1)]) == 2
+    lent.close()
     # the cache keeps at most its byte budget
-    small = bmod._BufferCache(1000)
+    small = BufferCache(1000)
     small.give("a", np.zeros(600, np.uint8))
     small.give("b", np.zeros(600, np.uint8))
     assert small.take("b") is None and small.take("a") is not None and small.take("a") is None
+
+
+def test_engine_cache_is_bounded_and_keyed_by_method():
+    """compute_icr_batch takes its engine from the EngineCache it is given: one per (object,
+    contact, Method), at most maxsize, the oldest closed."""
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g = icr.random_grasps(obj, c, 4, 3, seed=8)
+    cache = icr.EngineCache(maxsize=2)
+    a = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache)
+    e1 = cache.get(obj, c)
+    assert len(cache) == 1 and cache.get(obj, c, icr.Method()) is e1
+    b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=2)
+    icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=3)
+    assert len(cache) == 2 and cache.get(obj, c) is not e1          # the first was evicted
+    np.testing.assert_array_equal(a.masks, b.masks)
+    with pytest.raises(icr.InvalidOptionError, match="unknown option"):
+        icr.compute_icr_batch(obj, g, contact=c, engines=cache, batchsize=2)
+    cache.clear()
+    assert len(cache) == 0

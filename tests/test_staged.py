@@ -569,30 +569,30 @@ def test_plan_capacities_merges_only_upwards():
 
 def test_min_zone_rows_same_regions_one_shape():
     """min_zone_rows pads zones (same regions) and makes grasps with different hulls share one kernel shape."""
-    from icr_jax import batch as bmod
-
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)
     g, h = icr.random_grasps(obj, c, 4, 6, seed=4, return_hulls=True)
     need = max(zmod.rows_needed(x) for x in h)
     assert need == max(int(np.bincount(x.simplices.ravel()).max()) for x in h)
     plain = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, test="primitive", hulls=h)
-    before = set(bmod._seen_shapes)
-    padded = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, test="primitive", hulls=h,
-                                   min_zone_rows=need + 200)
-    np.testing.assert_array_equal(plain.masks, padded.masks)
-    new = set(bmod._seen_shapes) - before
-    assert {k[5] for k in new} <= {-(-(need + 200) // 32) * 32}
+
+    def rows_run(min_zone_rows):
+        """(masks, the R of every kernel call) of a run on an engine of its own."""
+        with icr.Engine(obj, c, icr.Method(min_zone_rows=min_zone_rows)) as eng:
+            out = eng.run(g, TWS, hulls=h)
+            return out.masks, {k.rows for k in eng.registry.shapes()} | {call.rows for call in eng.last_calls}
+
+    masks, used = rows_run(need + 200)
+    np.testing.assert_array_equal(plain.masks, masks)
+    assert used == {-(-(need + 200) // 32) * 32}
     # below the grasps' own buckets: each grasp that fits runs at exactly that capacity (its
     # zones trimmed), the others at their own bucket; the regions do not change
     sizes = sorted(zmod.rows_needed(x) for x in h)
     cut = sizes[len(sizes) // 2]
     r_min = -(-cut // 32) * 32
     assert r_min < zmod.bucket(cut)   # not vacuous: the grasps at the cut are trimmed
-    before = set(bmod._seen_shapes)
-    tight = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, test="primitive", hulls=h, min_zone_rows=cut)
-    np.testing.assert_array_equal(plain.masks, tight.masks)
-    used = {k[5] for k in set(bmod._seen_shapes) - before}
+    masks, used = rows_run(cut)
+    np.testing.assert_array_equal(plain.masks, masks)
     assert used <= {r_min} | {zmod.bucket(n) for n in sizes if n > r_min}
     for bad in (0, -3, 2.5, True):
         with pytest.raises(icr.InvalidOptionError, match="min_zone_rows"):
@@ -602,30 +602,23 @@ def test_min_zone_rows_same_regions_one_shape():
 def test_small_groups_on_big_meshes_run_unpadded(monkeypatch):
     """A capacity group smaller than batch_size runs at the next power of two of its size where
     padding would carry large (problems x vertices) arrays; the regions do not change."""
-    from icr_jax import batch as bmod
+    from icr_jax import schedule as smod
 
-    assert bmod._group_batch_size(3, 64, 4, 2911) == 64             # 64 * 4 * 2912 entries: padded
-    assert bmod._group_batch_size(3, 64, 4, 186303) == 4            # a 186k-vertex mesh: 4 grasps
-    assert bmod._group_batch_size(1, 64, 4, 186303) == 1
-    assert bmod._group_batch_size(17, 64, 4, 186303) == 32
-    assert bmod._group_batch_size(64, 64, 4, 186303) == 64          # full calls keep their shape
-    assert bmod._group_batch_size(100, 64, 4, 186303) == 64
+    assert smod.group_batch_size(3, 64, 4, 2911) == 64             # 64 * 4 * 2912 entries: padded
+    assert smod.group_batch_size(3, 64, 4, 186303) == 4            # a 186k-vertex mesh: 4 grasps
+    assert smod.group_batch_size(1, 64, 4, 186303) == 1
+    assert smod.group_batch_size(17, 64, 4, 186303) == 32
+    assert smod.group_batch_size(64, 64, 4, 186303) == 64          # full calls keep their shape
+    assert smod.group_batch_size(100, 64, 4, 186303) == 64
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)
     g, h = icr.random_grasps(obj, c, 4, 3, seed=21, return_hulls=True)
     R = max(zmod.rows_needed(x) for x in h)
     plain = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, hulls=h, min_zone_rows=R)
-    monkeypatch.setattr(bmod, "PAD_ENTRIES", 0)                      # the cup as if it were big
-    calls = []
-    real_submit = bmod._Schedule._submit
-
-    def submit(self, idx, bs, R):
-        calls.append(bs)
-        return real_submit(self, idx, bs, R)
-
-    # the calls' sizes as planned (the compiled shapes may already exist from other tests)
-    monkeypatch.setattr(bmod._Schedule, "_submit", submit)
-    small = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, hulls=h, min_zone_rows=R)
+    monkeypatch.setattr(smod, "PAD_ENTRIES", 0)                      # the cup as if it were big
+    with icr.Engine(obj, c, icr.Method(min_zone_rows=R)) as eng:
+        small = eng.run(g, TWS, hulls=h)
+        calls = [call.batch_size for call in eng.last_calls]          # the calls' sizes as planned
     np.testing.assert_array_equal(plain.masks, small.masks)
     assert calls == [4]                                              # 4 grasps, not 64
 
