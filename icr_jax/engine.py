@@ -48,8 +48,9 @@ class _Pools:
     At most ``keep`` idle pools of a kind and size are kept; a forked child starts afresh.
     """
 
-    def __init__(self, keep: int = 2):
+    def __init__(self, keep: int = 1):
         self.keep = keep
+        self.closed = False
         self._free: dict = {}
         self._pid = os.getpid()
         self._lock = threading.Lock()
@@ -69,7 +70,7 @@ class _Pools:
         finally:
             with self._lock:
                 free = self._free.setdefault(key, [])
-                if self._pid == os.getpid() and len(free) < self.keep:
+                if self._pid == os.getpid() and not self.closed and len(free) < self.keep:
                     free.append(pool)
                     pool = None
             if pool is not None:
@@ -78,7 +79,7 @@ class _Pools:
     def close(self) -> None:
         with self._lock:
             pools = [p for free in self._free.values() for p in free]
-            self._free = {}
+            self._free, self.closed = {}, True
         for p in pools:
             p.shutdown(wait=False)
 
@@ -162,7 +163,7 @@ class Engine:
         self.close()
 
     def close(self) -> None:
-        """Stop the kept threads (a later run starts new ones)."""
+        """Stop the kept threads; later runs still work, with pools of their own."""
         self._pools.close()
 
     # ------------------------------------------------------------------ what the runs share

@@ -125,11 +125,9 @@ class ZoneTable(NamedTuple):
     """Zones of F finger problems as facet ids into one shared table (what the growth kernel
     gathers a lane's zones from when the lane takes a problem).
 
-    Sending ids and the facets once is 3x less data than the padded (F, Z, R, K) zones, and
-    the host-to-device copy of a sub-batch's zones was a large part of its time.  The ids are
-    each grasp's own (as in its SearchZones), offset by ``base`` on the device when a lane takes
-    the problem, so packing them is a copy, not a remap (64 cup grasps: 5.0-6.8 -> 2.6-3.7 ms;
-    it runs while the device waits).
+    Sending ids and the facets once is 3x less data than the padded (F, Z, R, K) zones.  The
+    ids are each grasp's own (as in its SearchZones), offset by ``base`` on the device when a
+    lane takes the problem, so packing them is a copy, not a remap.
 
     Attributes:
       facets: (F, Z, R) int32 facet ids into the problem's own grasp's facets, -1 where padded.
@@ -196,8 +194,7 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype, out: Optional[ZoneTable
 
 
 # XLA's CPU client uses a host array in place when it is this aligned, and copies it otherwise
-# (numpy aligns to 16 bytes): device_put of a 16-grasp zone table (4 arrays, 1.9 MB) took 0.21
-# instead of 0.44 ms, of one aligned 0.9 MB array 0.04 ms
+# (numpy aligns to 16 bytes)
 HOST_ALIGN = 64
 
 
@@ -326,8 +323,8 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
     # the (facet, point) pairs by point id (the facets stay in the scrambled order within each
     # point), the pairs come in exactly the order of the filled slots of ``facets`` read row-major
     # (finger, zone = the finger's hull vertices in point order, slot): so they are written
-    # through a boolean mask of those slots, built from the per-point facet counts.  A scatter to
-    # computed positions cost a third more (95 against 65 us per cup grasp).
+    # through a boolean mask of those slots, built from the per-point facet counts (cheaper than
+    # a scatter to computed positions).
     M = gws.num_columns
     H, K = gws.simplices.shape
     P = n_fingers * M

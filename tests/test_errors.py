@@ -432,10 +432,10 @@ def test_batch_reports_a_status_per_grasp_and_never_raises(cup):
 
 
 def test_batch_row_checks_at_once_match_check_grasp(cup):
-    """Integer rows are checked for all rows at once (batch._rows_ok); every row gets the verdict
+    """Integer rows are checked for all rows at once (preparation._rows_ok); every row gets the verdict
     and message check_grasp gives it alone, with and without hulls."""
     from hypothesis import given, settings, strategies as st
-    from icr_jax import batch
+    from icr_jax import batch, preparation
     from icr_jax.icr import check_grasp
 
     S = cup.num_points
@@ -452,10 +452,10 @@ def test_batch_row_checks_at_once_match_check_grasp(cup):
                 want.append(True)
             except icr.InvalidGraspError:
                 want.append(False)
-        assert batch._rows_ok(cup, g).tolist() == want
+        assert preparation._rows_ok(cup, g).tolist() == want
 
     prop()
-    assert batch._rows_ok(cup, np.array([[0.0, 1, 2, 3]])) is None     # floats: check_grasp's own path
+    assert preparation._rows_ok(cup, np.array([[0.0, 1, 2, 3]])) is None     # floats: check_grasp's own path
     rows = np.array([list(data.CUP_GRASP), [5, 5, 6, 7], [0, 1, 2, S], [-4, 1, 2, 3]], np.int32)
     W = icr.primitive_wrenches(cup, icr.Frictional(0.5, 8))
     hull = icr.grasp_wrench_space(W[list(data.CUP_GRASP)])

@@ -275,3 +275,58 @@ def test_engine_cache_is_bounded_and_keyed_by_method():
         icr.compute_icr_batch(obj, g, contact=c, engines=cache, batchsize=2)
     cache.clear()
     assert len(cache) == 0
+
+
+def test_results_are_pytrees_with_cached_regions():
+    """BatchResult and ICRResult are frozen pytrees of their arrays; regions are built once;
+    result(i) is grasp i's ICRResult, equal to compute_icr's, and throw=True raises the status's
+    own ICRError subclass."""
+    import dataclasses
+
+    import jax
+
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g = icr.random_grasps(obj, c, 4, 2, seed=8)
+    not_fc = [0, 1, 2, 3]                            # neighbouring vertices: not force closure
+    b = icr.compute_icr_batch(obj, np.vstack([g, [not_fc]]), contact=c, tws=TWS)
+    assert b.regions is b.regions
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        b.masks = None
+    leaves = jax.tree_util.tree_leaves(b)
+    assert all(isinstance(x, np.ndarray) for x in leaves) and any(x is b.masks for x in leaves)
+    doubled = jax.tree_util.tree_map(lambda x: x, b)
+    assert isinstance(doubled, icr.BatchResult) and doubled.messages == b.messages
+    one = b.result(0)
+    direct = icr.compute_icr(obj, g[0], contact=c, tws=TWS)
+    assert isinstance(one, icr.ICRResult) and one.status == icr.Status.OK
+    for x, y in zip(one.regions, direct.regions):
+        np.testing.assert_array_equal(x, y)
+    assert (one.num_facets, one.qhull_options) == (direct.num_facets, direct.qhull_options)
+    np.testing.assert_array_equal(one.num_zones, direct.num_zones)
+    assert one.conditions == direct.conditions
+    assert {type(x) for x in jax.tree_util.tree_leaves(direct)} <= {np.ndarray, float, np.float64}
+    assert b.status[2] == icr.Status.NOT_FORCE_CLOSURE
+    assert b.result(2).status == icr.Status.NOT_FORCE_CLOSURE and b.result(2).num_points == 0
+    with pytest.raises(icr.NotForceClosureError) as ei:
+        b.result(2, throw=True)
+    assert ei.value.insphere_radius == b.insphere_radius[2]
+
+
+def test_clear_caches_keeps_compile_timing_and_planning_right():
+    """After jax.clear_caches() the engine's registry forgets the shapes, and the next run's
+    compile time is reported again."""
+    import jax
+
+    obj = icr_obj("cup")
+    c = icr.Frictional(mu=0.5, edges=6)
+    g = icr.random_grasps(obj, c, 4, 4, seed=8)
+    with icr.Engine(obj, c, icr.Method(batch_size=4)) as engine:
+        first = engine.run(g, TWS)
+        assert engine.registry.shapes()
+        assert engine.run(g, TWS).timing_s["compile"] == 0.0
+        jax.clear_caches()
+        assert not engine.registry.shapes()
+        again = engine.run(g, TWS)
+        assert again.timing_s["compile"] > 0.0 and engine.registry.shapes()
+    np.testing.assert_array_equal(first.masks, again.masks)

@@ -1,4 +1,4 @@
-"""compute_icr_batch spread over two (forced) CPU devices gives the regions of one device."""
+"""compute_icr_batch spread over two (forced) CPU devices (jit of shard_map) gives the regions of one device."""
 from __future__ import annotations
 
 import os
@@ -15,10 +15,10 @@ SCRIPT = textwrap.dedent("""
     obj = icr.load_object(sys.argv[1], center=None)
     c = icr.Frictional(0.5, 6)
     g = icr.random_grasps(obj, c, 4, 6, seed=4)
-    for test in ("primitive",):
-        one = icr.compute_icr_batch(obj, g, contact=c, test=test, devices=1, batch_size=3)
-        two = icr.compute_icr_batch(obj, g, contact=c, test=test, devices=2, batch_size=3)
-        assert np.array_equal(one.masks, two.masks), test
+    for kernel in ("auto", "lanes"):   # auto: the native kernel where XLA compiles loops natively
+        one = icr.compute_icr_batch(obj, g, contact=c, devices=1, batch_size=3, kernel=kernel)
+        two = icr.compute_icr_batch(obj, g, contact=c, devices=2, batch_size=3, kernel=kernel)
+        assert np.array_equal(one.masks, two.masks), kernel
         assert np.array_equal(one.status, two.status)
         assert one.sizes.sum() > 24, one.sizes
     print("ok")
