@@ -329,7 +329,8 @@ def _batch_result(preps, N: int, out, conds: dict, timing: dict) -> BatchResult:
 class EngineCache:
     """Engines by (object, contact model, Method), the ``maxsize`` most recently used.
 
-    An evicted engine is closed; an engine whose object is gone is dropped.
+    An engine keeps its object (and its device tables) alive until it is evicted, closed, or
+    the cache is cleared (``clear()``); the object is matched by identity.
     """
 
     def __init__(self, maxsize: int = 8):
@@ -343,7 +344,6 @@ class EngineCache:
         contact = default_contact() if contact is None else contact
         method = Method.of(method)
         with self._lock:
-            self._entries = [e for e in self._entries if e[0]() is not None]
             for i, (ref, c, m, eng) in enumerate(self._entries):
                 if ref() is obj and c == contact and m == method:
                     self._entries.append(self._entries.pop(i))

@@ -271,7 +271,8 @@ class Runner:
         shape = lay.zones.facets.shape if self.frontier else lay.zones[1].shape
         K = self.Wd.shape[-1]
         m = self.engine.method
-        lanes, chunk = (m.lanes, m.chunk) if self.kernel_name == "lanes" else (0, 0)
+        # lanes beyond the problems would only idle (one grasp: one lane per finger)
+        lanes, chunk = (min(m.lanes, shape[0]), m.chunk) if self.kernel_name == "lanes" else (0, 0)
         D = self.devices if self.frontier else 1
         return ShapeKey(self.kernel_name, self.test, shape[0], shape[1], shape[2], K, Q, lanes, chunk, D,
                         self.dtype.name)

@@ -237,7 +237,7 @@ def test_fuzz_batch_of_random_rows(mesh, contact, n_rows, seed):
     assert len(b.status) == n_rows + 1 and b.status[-1] == Status.INVALID_GRASP
     for i, st_ in enumerate(b.status):
         if st_ == Status.OK:
-            assert all(rows[i][n] in r for n, r in enumerate(b.result(i)))
+            assert all(rows[i][n] in r for n, r in enumerate(b.result(i).regions))
             np.testing.assert_array_equal(b.sizes[i], b.masks[i].sum(axis=1))
         else:
             assert b.messages[i] and not b.masks[i].any()

@@ -288,7 +288,7 @@ def test_results_are_pytrees_with_cached_regions():
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)
     g = icr.random_grasps(obj, c, 4, 2, seed=8)
-    not_fc = [0, 1, 2, 3]                            # neighbouring vertices: not force closure
+    not_fc = [10, 11, 12, 13]                        # neighbouring vertices on the rim: not force closure
     b = icr.compute_icr_batch(obj, np.vstack([g, [not_fc]]), contact=c, tws=TWS)
     assert b.regions is b.regions
     with pytest.raises(dataclasses.FrozenInstanceError):
