@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 
 from .contact import ContactModel
-from .engine import Engine, EngineCache, default_engines
+from .engine import EngineCache, default_engines
 from .errors import ICRError, InvalidGraspError, InvalidOptionError
 from .icr import check_grasp, check_options, default_contact, default_tws
 from .mesh import GraspObject

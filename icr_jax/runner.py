@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import growth as _growth
-from .errors import CapacityError
 from .icr import MAX_RUNS, PESSIMISTIC_RUNS, decision_band, finish_problems, resolve_on_host
 from .zones import PAD, ZoneTable, host_buffer, zone_table
 
