@@ -131,15 +131,18 @@ class Engine:
       obj: the object (``load_object``).
       contact: contact model (default ``Frictional(mu=0.5, edges=8)``).
       method: implementation choices (:class:`~icr_jax.method.Method`).
+      buffers: the BufferCache to keep host buffers in (default: one of its own, 128 MB);
+        engines may share one (an EngineCache's engines do), as buffers are keyed by shape.
     Attributes:
       queue_capacity: the growth queues' capacity Q now (grows when a queue overflows).
       registry: the kernel shapes compiled (``registry.shapes()``: ShapeKeys).
-      buffers: host buffers kept between runs (at most 128 MB).
+      buffers: host buffers kept between runs.
       last_calls: the kernel calls of the latest run (schedule.Call), as planned.
     Use as a context manager, or call ``close()``, to stop its threads at once.
     """
 
-    def __init__(self, obj, contact: Optional[ContactModel] = None, method: Optional[Method] = None):
+    def __init__(self, obj, contact: Optional[ContactModel] = None, method: Optional[Method] = None,
+                 buffers: Optional[BufferCache] = None):
         check_object(obj)
         self.obj = obj
         self.contact = default_contact() if contact is None else contact
@@ -149,7 +152,7 @@ class Engine:
         self.max_queue = min(S, self.method.max_queue_capacity or S)
         self._Q = min(self.method.queue_capacity or min(S, 2048), self.max_queue)
         self.registry = ShapeRegistry()
-        self.buffers = BufferCache()
+        self.buffers = BufferCache() if buffers is None else buffers
         self.last_calls: tuple = ()
         self._pools = _Pools()
         self._tables: dict = {}
@@ -329,14 +332,16 @@ def _batch_result(preps, N: int, out, conds: dict, timing: dict) -> BatchResult:
 class EngineCache:
     """Engines by (object, contact model, Method), the ``maxsize`` most recently used.
 
-    An engine keeps its object (and its device tables) alive until it is evicted, closed, or
-    the cache is cleared (``clear()``); the object is matched by identity.
+    An engine keeps its object (and its device tables) alive until it is evicted or the cache
+    is cleared (``clear()``); the object is matched by identity.  The engines share one
+    BufferCache of at most ``buffer_bytes``.
     """
 
-    def __init__(self, maxsize: int = 8):
+    def __init__(self, maxsize: int = 8, buffer_bytes: int = 128 << 20):
         if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
             raise InvalidOptionError(f"maxsize must be an integer >= 1, got {maxsize!r}")
         self.maxsize = maxsize
+        self.buffers = BufferCache(buffer_bytes)
         self._entries: list = []      # (weakref to the object, contact, method, engine), oldest first
         self._lock = threading.Lock()
 
@@ -348,7 +353,7 @@ class EngineCache:
                 if ref() is obj and c == contact and m == method:
                     self._entries.append(self._entries.pop(i))
                     return eng
-        eng = Engine(obj, contact, method)
+        eng = Engine(obj, contact, method, self.buffers)
         with self._lock:
             self._entries.append((weakref.ref(obj), contact, method, eng))
             evicted = self._entries[:-self.maxsize]

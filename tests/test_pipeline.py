@@ -270,6 +270,7 @@ def test_engine_cache_is_bounded_and_keyed_by_method():
     b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=2)
     icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=3)
     assert len(cache) == 2 and cache.get(obj, c) is not e1          # the first was evicted
+    assert cache.get(obj, c).buffers is cache.buffers                # one buffer budget for all
     np.testing.assert_array_equal(a.masks, b.masks)
     with pytest.raises(icr.InvalidOptionError, match="unknown option"):
         icr.compute_icr_batch(obj, g, contact=c, engines=cache, batchsize=2)
