@@ -43,7 +43,7 @@ from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
-from .zones import PAD, SearchZones, bucket
+from .zones import PAD, SearchZones
 
 __all__ = ["Capacity", "Setup", "Prepared", "Growth", "prepare", "vertex_tests", "grow", "finish",
            "needed_capacity", "TESTS"]
@@ -190,7 +190,9 @@ def _capacity(obj: GraspObject, preps, capacity) -> Capacity:
     need = needed_capacity(obj, preps)
     if capacity is None:
         M = _columns(preps)
-        return Capacity(max(need.zones, M), bucket(need.rows), bucket(need.facets, 256), need.queue)
+        # rows to a multiple of 32, as compute_icr_batch's min_zone_rows: a vmapped batch runs every
+        # grasp at its largest need, so the padding is kept small (kernel time is linear in R)
+        return Capacity(max(need.zones, M), -(-need.rows // 32) * 32, -(-need.facets // 64) * 64, need.queue)
     if not isinstance(capacity, Capacity):
         raise InvalidOptionError(f"capacity must be a kernels.Capacity, got {capacity!r}")
     for name, v in zip(Capacity._fields, capacity):
@@ -257,7 +259,7 @@ def prepare(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
       obj: the object.  grasps: (B, N) distinct vertex ids per row.
       contact, tws, test: as ``compute_icr_batch`` (test "primitive" or "lp").
       capacity: the padded sizes (``Capacity``); default: this batch's need (``needed_capacity``)
-        rounded up, Z = M and Q = S.  Give one to let several batches share compiled kernels.
+        rounded up (R to a multiple of 32), Z = M and Q = S.  Give one to let several batches share compiled kernels.
       dtype: the device dtype, float32 (default) or float64.
     Returns:
       ``Prepared`` with leading axis B.  Raises InvalidGraspError for ids out of range or
