@@ -121,7 +121,7 @@ class Prepared(NamedTuple):
     Memory: ``W`` and ``nbr`` are the object's tables, the same for every grasp.  On the host
     they are broadcast views (no copy); a jitted call copies them B times to the device:
     B (S+1) (M K itemsize + 4 D) bytes, 0.7 MB per grasp for the cup in float32 with 9
-    columns (45 MB for B = 64), the largest part of a batch.  The float64 zone tables are read
+    columns (46 MB for B = 64), the largest part of a batch.  The float64 zone tables are read
     by ``finish`` and cast to the device dtype inside the kernels.
     """
 

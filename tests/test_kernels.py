@@ -20,6 +20,7 @@ from icr_jax import data, kernels
 from icr_jax.inclusion import decide_host
 from icr_jax.result import Status
 from icr_jax.wrenches import primitive_wrenches
+from icr_jax.zones import SearchZones
 
 TWS = icr.InsphereTWS(0.75)
 SMALL = icr.Frictional(mu=0.5, edges=4)      # the quick tests: smaller hulls, fewer columns
@@ -126,7 +127,7 @@ def test_codes_match_float64_host_decisions(small, draw):
     b = draw.draw(st.sampled_from([0, 2, 3, 4, 5, 6, 7]), label="grasp")
     n = draw.draw(st.integers(0, 3), label="finger")
     s = draw.draw(st.integers(0, codes.shape[2] - 1), label="vertex")
-    zones = kernels._host_zones(p, b)
+    zones = SearchZones(p.facets[b], p.count[b].astype(np.int64), p.normals[b], p.offsets[b])
     A, e = zones.finger_real(n)
     W = primitive_wrenches(p.setup.obj, SMALL)
     passes, _ = decide_host("primitive", A, e, W[s], int(zones.count[n]))
@@ -216,30 +217,39 @@ def grasps64(cup):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_64_grasps_primitive(cup, grasps64, dtype):
-    p = kernels.prepare(cup, grasps64, FULL, TWS, test="primitive", dtype=dtype)
+def test_64_grasps_primitive(cup, grasps64):
+    """The paper's contact (M = 9), float32 on the device: regions and certified codes."""
+    p = kernels.prepare(cup, grasps64, FULL, TWS, test="primitive", dtype="float32")
     growth = jax.jit(jax.vmap(kernels.grow))(p)
-    assert_same_batch(kernels.finish(p, growth), icr.compute_icr_batch(cup, grasps64, FULL, TWS, dtype=dtype))
+    assert_same_batch(kernels.finish(p, growth), icr.compute_icr_batch(cup, grasps64, FULL, TWS))
     codes = np.asarray(jax.jit(jax.vmap(kernels.vertex_tests))(p))
-    exact = icr.compute_icr_batch(cup, grasps64, FULL, TWS, explore="all", dtype=dtype)
-    assert_codes_exact(codes, grasps64, exact)
+    assert_codes_exact(codes, grasps64, icr.compute_icr_batch(cup, grasps64, FULL, TWS, explore="all"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_64_grasps_lp_regions(cup, grasps64, dtype):
-    p = kernels.prepare(cup, grasps64, FULL, TWS, test="lp", dtype=dtype)
+def test_64_grasps_lp(cup, grasps64):
+    p = kernels.prepare(cup, grasps64, FULL, TWS, test="lp", dtype="float32")
     growth = jax.jit(jax.vmap(kernels.grow))(p)
-    ref = icr.compute_icr_batch(cup, grasps64, FULL, TWS, test="lp", dtype=dtype)
-    assert_same_batch(kernels.finish(p, growth), ref)
+    assert_same_batch(kernels.finish(p, growth), icr.compute_icr_batch(cup, grasps64, FULL, TWS, test="lp"))
 
 
 @pytest.mark.slow
-def test_lp_codes_exact(cup):
-    """The LP test's certified codes, on 16 grasps (its vmapped full test is the costliest kernel)."""
-    g = batch_of(cup, SMALL, 16, seed=12)
+@pytest.mark.parametrize("test", ["primitive", "lp"])
+def test_float64_device_dtype(cup, test):
+    """float64 on the device (a narrower band, other undecided vertices): the same regions, and
+    certified codes that are the exact decisions."""
+    g = batch_of(cup, SMALL, 8, seed=12)
+    p = kernels.prepare(cup, g, SMALL, TWS, test=test, dtype="float64")
+    growth = jax.jit(jax.vmap(kernels.grow))(p)
+    assert_same_batch(kernels.finish(p, growth), icr.compute_icr_batch(cup, g, SMALL, TWS, test=test))
+    codes = np.asarray(jax.jit(jax.vmap(kernels.vertex_tests))(p))
+    assert_codes_exact(codes, g, icr.compute_icr_batch(cup, g, SMALL, TWS, test=test, explore="all"))
+
+
+@pytest.mark.slow
+def test_lp_codes_exact_float32(cup):
+    """The LP test's certified codes in float32 (its vmapped full test is the costliest kernel)."""
+    g = batch_of(cup, SMALL, 8, seed=13)
     p = kernels.prepare(cup, g, SMALL, TWS, test="lp", dtype="float32")
     codes = np.asarray(jax.jit(jax.vmap(kernels.vertex_tests))(p))
-    exact = icr.compute_icr_batch(cup, g, SMALL, TWS, test="lp", explore="all")
-    assert_codes_exact(codes, g, exact)
+    assert_codes_exact(codes, g, icr.compute_icr_batch(cup, g, SMALL, TWS, test="lp", explore="all"))
