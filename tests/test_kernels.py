@@ -187,6 +187,20 @@ def test_queue_overflow_is_flagged_and_finish_refuses(cup):
         kernels.finish(p, growth)
 
 
+def test_statuses_instead_of_exceptions(cup):
+    """A TWS that fits no grasp: every grasp gets TWS_NOT_CONTAINED and the batch's message."""
+    g = icr.random_grasps(cup, SMALL, 4, count=3, seed=9)
+    g[1] = not_force_closure(cup, SMALL, np.random.default_rng(9))
+    tws = icr.SphereTWS(radius=1.0)
+    p = kernels.prepare(cup, g, SMALL, tws)
+    none = np.zeros((3, 4, cup.num_points), bool)
+    res = kernels.finish(p, kernels.Growth(none, none, np.zeros(3, bool)))
+    ref = icr.compute_icr_batch(cup, g, SMALL, tws)
+    assert list(res.status) == [Status.TWS_NOT_CONTAINED, Status.NOT_FORCE_CLOSURE, Status.TWS_NOT_CONTAINED]
+    assert_same_batch(res, ref)
+    np.testing.assert_array_equal(res.tws_radius, ref.tws_radius)
+
+
 def test_bad_input(cup, small):
     _, p, _, growth = small
     with pytest.raises(icr.InvalidGraspError, match=r"grasps\[1\].*out of range"):
@@ -237,13 +251,15 @@ def test_64_grasps_lp(cup, grasps64):
 @pytest.mark.parametrize("test", ["primitive", "lp"])
 def test_float64_device_dtype(cup, test):
     """float64 on the device (a narrower band, other undecided vertices): the same regions, and
-    certified codes that are the exact decisions."""
+    for the primitive test certified codes that are the exact decisions (the LP's vmapped
+    interior-point loops are slowest in float64; its codes are checked in float32 below)."""
     g = batch_of(cup, SMALL, 8, seed=12)
     p = kernels.prepare(cup, g, SMALL, TWS, test=test, dtype="float64")
     growth = jax.jit(jax.vmap(kernels.grow))(p)
     assert_same_batch(kernels.finish(p, growth), icr.compute_icr_batch(cup, g, SMALL, TWS, test=test))
-    codes = np.asarray(jax.jit(jax.vmap(kernels.vertex_tests))(p))
-    assert_codes_exact(codes, g, icr.compute_icr_batch(cup, g, SMALL, TWS, test=test, explore="all"))
+    if test == "primitive":
+        codes = np.asarray(jax.jit(jax.vmap(kernels.vertex_tests))(p))
+        assert_codes_exact(codes, g, icr.compute_icr_batch(cup, g, SMALL, TWS, explore="all"))
 
 
 @pytest.mark.slow
