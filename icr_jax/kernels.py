@@ -115,6 +115,7 @@ class Prepared(NamedTuple):
       nbr: (S+1, D) int32 neighbour table padded with the sentinel S.
       insphere_radius, tws_radius, hull_s: () float64 (nan where no hull; seconds of Qhull,
         eps and zones).  qhull: () int8 index into ``QHULL_LABELS``.
+      num_facets: () int32 facets of the GWS (0 where no hull).
       message: (MESSAGE_BYTES,) uint8 why the status is not OK (UTF-8, zero padded).
       setup: ``Setup``, static (no leaves).
 
@@ -138,6 +139,7 @@ class Prepared(NamedTuple):
     tws_radius: np.ndarray
     hull_s: np.ndarray
     qhull: np.ndarray
+    num_facets: np.ndarray
     message: np.ndarray
     setup: Setup
 
@@ -234,6 +236,7 @@ def _pack(preps, cap: Capacity, K: int, dtype, wscale: float) -> dict:
                hull_s=np.array([p.seconds for p in preps], np.float64),
                qhull=np.array([QHULL_LABELS.index(p.gws.qhull_options) if p.gws is not None else 0
                                for p in preps], np.int8),
+               num_facets=np.array([p.gws.num_facets if p.gws is not None else 0 for p in preps], np.int32),
                message=np.stack([_text(p.message) for p in preps]))
     for b, p in enumerate(preps):
         z = p.zones
@@ -424,6 +427,8 @@ def batch_result(prepared: Prepared, masks: np.ndarray, n_host: np.ndarray, n_lp
     return BatchResult(
         grasps=np.asarray(prepared.seeds, np.int64), status=np.asarray(prepared.status, np.int8), masks=masks,
         sizes=masks.sum(axis=2).astype(np.int64), insphere_radius=np.asarray(prepared.insphere_radius),
-        tws_radius=np.asarray(prepared.tws_radius), qhull_options=[QHULL_LABELS[int(q)] for q in prepared.qhull],
-        messages=[bytes(np.asarray(m)).rstrip(b"\0").decode("utf-8", "ignore") for m in prepared.message],
+        tws_radius=np.asarray(prepared.tws_radius), num_facets=np.asarray(prepared.num_facets, np.int64),
+        num_zones=np.asarray(prepared.count, np.int64),
+        qhull_options=tuple(QHULL_LABELS[int(q)] for q in prepared.qhull),
+        messages=tuple(bytes(np.asarray(m)).rstrip(b"\0").decode("utf-8", "ignore") for m in prepared.message),
         host_decisions=n_host, lp_solves=n_lp, conditions=conds, timing_s=timing)
