@@ -1,21 +1,33 @@
 """Stage 1: the object.  A triangle mesh with inward unit vertex normals and its edge graph.
 
-Conventions (DESIGN.md 1, 4, 8): normals point *into* the object and are used as
-given; vertex ids are 0-based positions in the file's vertex list; torques are
-taken about ``origin`` and divided by ``lam = max_s ||p_s||``.
+Conventions (DESIGN.md 1, 4, 8): normals point *into* the object; torques are taken about
+``origin`` and divided by ``lam = max_s ||p_s||``.  Vertex ids are 0-based positions in the
+file's vertex list wherever the file is clean; where loading welds or drops vertices the
+object numbers its vertices itself and keeps the maps (``file_ids``, ``file_map``).
+
+The loading pipeline is one module per step: :mod:`icr_jax.formats` (reading files),
+:mod:`icr_jax.welding` (one vertex per position, clean faces), :mod:`icr_jax.normals` (bodies,
+orientation, the ``normals=`` policy); this module assembles the :class:`GraspObject`.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 import os
+import warnings
 from typing import Optional, Union
 
 import numpy as np
 
-from .errors import InvalidMeshError
+from .errors import InvalidGraspError, InvalidMeshError
+from . import formats, normals as nmod, welding
 
-__all__ = ["GraspObject", "load_object", "from_trimesh", "from_arrays", "edge_graph"]
+__all__ = ["GraspObject", "MeshWarning", "load_object", "from_trimesh", "from_arrays", "edge_graph"]
+
+
+class MeshWarning(UserWarning):
+    """Loading changed the mesh (welded, dropped, renormalised, flipped or recomputed normals)."""
+
 
 _UNIT_TOL = 1e-6
 
@@ -33,6 +45,11 @@ class GraspObject:
       origin: (D,) the torque origin, in file coordinates.
       origin_kind: "file", "mass", "centroid" or "custom".
       name: a label (the file name for loaded meshes).
+      file_map: (V,) int64 object id of every file vertex (-1: dropped); identity if not welded.
+      file_ids: (S,) int64 the smallest file vertex id behind every object vertex.
+      body: (S,) int64 body (connected component of the graph) of every vertex.
+      info: what loading did (JSON-ready): the normals policy and source, every change made,
+        the welding counts, the number of bodies, the centre used.
     """
 
     points: np.ndarray
@@ -44,6 +61,56 @@ class GraspObject:
     origin: np.ndarray
     origin_kind: str
     name: str = ""
+    file_map: Optional[np.ndarray] = None
+    file_ids: Optional[np.ndarray] = None
+    body: Optional[np.ndarray] = None
+    info: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        S = int(self.points.shape[0])
+        if self.file_ids is None:
+            object.__setattr__(self, "file_ids", np.arange(S, dtype=np.int64))
+        if self.file_map is None:
+            object.__setattr__(self, "file_map", np.arange(S, dtype=np.int64))
+        if self.body is None:
+            object.__setattr__(self, "body", nmod.bodies(self.indptr, self.indices)[1])
+
+    @property
+    def num_bodies(self) -> int:
+        """Connected components of the vertex graph (a region never leaves its seed's body)."""
+        return int(self.body.max()) + 1 if self.body.size else 0
+
+    @property
+    def welded(self) -> bool:
+        """Whether object ids differ from file ids (vertices were welded or dropped)."""
+        return not (len(self.file_map) == self.num_points and np.array_equal(self.file_ids, np.arange(self.num_points)))
+
+    def to_object_ids(self, ids) -> np.ndarray:
+        """Object ids of file vertex ids (any shape); InvalidGraspError for ids out of range or dropped."""
+        a = np.asarray(ids)
+        if a.size and (a.dtype.kind not in "iu"):
+            raise InvalidGraspError(f"file vertex ids must be integers, got {a.tolist()!r}")
+        a = a.astype(np.int64)
+        V = len(self.file_map)
+        bad = (a < 0) | (a >= V)
+        if bad.any():
+            raise InvalidGraspError(f"file vertex id {int(a[bad].flat[0])} is out of range 0..{V - 1}")
+        out = self.file_map[a]
+        if (out < 0).any():
+            raise InvalidGraspError(f"file vertex id {int(a[out < 0].flat[0])} was dropped when loading "
+                                    f"(no face uses it); it has no object id")
+        return out
+
+    def to_file_ids(self, ids) -> np.ndarray:
+        """The smallest file id behind each object id (any shape)."""
+        a = np.asarray(ids, dtype=np.int64)
+        if a.size and (a.min() < 0 or a.max() >= self.num_points):
+            raise InvalidGraspError(f"object vertex ids must lie in 0..{self.num_points - 1}")
+        return self.file_ids[a]
+
+    def file_ids_of(self, s: int) -> np.ndarray:
+        """Every file vertex id welded into object vertex ``s`` (sorted)."""
+        return np.flatnonzero(self.file_map == int(s))
 
     @property
     def num_points(self) -> int:
@@ -144,7 +211,8 @@ def _as_array(x, label, kind, name=""):
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
-def _validate(points, normals, faces, name):
+def _validate(points, normals, faces, name, stop_at_normals=False):
+    """InvalidMeshError naming the first problem; ``stop_at_normals``: points and faces only (welding follows)."""
     where = f" in {name}" if name else ""
     if points.ndim != 2 or points.shape[1] not in (2, 3):
         raise InvalidMeshError(f"points must have shape (S, 3) or (S, 2), got {points.shape}{where}")
@@ -161,6 +229,8 @@ def _validate(points, normals, faces, name):
     if faces.min() < 0 or faces.max() >= S:
         bad = int(np.argmax((faces < 0).any(1) | (faces >= S).any(1)))
         raise InvalidMeshError(f"face {bad} references vertex ids {faces[bad].tolist()} outside 0..{S - 1}{where}")
+    if stop_at_normals:
+        return
     used = np.zeros(S, bool)
     used[faces.ravel()] = True
     if not used.all():
@@ -182,37 +252,6 @@ def _validate(points, normals, faces, name):
                                f"{where}; {int(off.sum())} non-unit normals")
 
 
-def _outward_normals(points: np.ndarray, faces: np.ndarray, mesh=None) -> np.ndarray:
-    """trimesh's outward vertex normals (of ``mesh``, or of the arrays).
-
-    trimesh treats faces whose area is below its absolute tolerance as degenerate and gives
-    their vertices zero normals, so a tiny (or huge) but valid object would have none.  Vertex
-    normals do not depend on the scale: the vertices that come out without a unit normal get
-    those of a copy moved to the origin and scaled to unit size (the others are left as trimesh
-    computed them).
-    """
-    import trimesh
-
-    with np.errstate(all="ignore"):
-        m = mesh if mesh is not None else trimesh.Trimesh(points, faces, process=False)
-        n = np.array(m.vertex_normals, dtype=np.float64)
-        bad = ~np.isfinite(n).all(axis=1) | (np.abs(np.linalg.norm(n, axis=1) - 1.0) > _UNIT_TOL)
-        if bad.any() and np.isfinite(points).all():
-            c = points.mean(axis=0)
-            size = float(np.abs(points - c).max())
-            if 0 < size < math.inf:
-                unit = trimesh.Trimesh((points - c) / size, faces, process=False)
-                n[bad] = np.asarray(unit.vertex_normals, dtype=np.float64)[bad]
-        # trimesh's normals follow the face winding; a closed mesh wound inwards (negative
-        # signed volume, e.g. the icrcpp models) has them pointing in, so turn them out
-        try:
-            if m.is_watertight and float(m.volume) < 0:
-                n = -n
-        except Exception:  # pragma: no cover - volume of a broken mesh: keep trimesh's normals
-            pass
-    return n
-
-
 def _is_mass(center) -> bool:
     return isinstance(center, str) and center == "mass"
 
@@ -227,39 +266,48 @@ def _max_norm(points: np.ndarray) -> float:
     return lam
 
 
-def _origin(points_file, origin, mesh_for_mass):
+def _origin(points_file, origin, faces):
+    """(origin (D,), kind, note): the torque origin; ``note`` says when "mass" fell back."""
     if origin is None or (isinstance(origin, str) and origin == "file"):
-        return np.zeros(points_file.shape[1]), "file"
+        return np.zeros(points_file.shape[1]), "file", ""
     if isinstance(origin, str):
         if origin == "centroid":
-            return points_file.mean(axis=0), "centroid"
+            return points_file.mean(axis=0), "centroid", ""
         if origin == "mass":
-            if mesh_for_mass is None:
+            if points_file.shape[1] != 3 or faces.shape[1] != 3:
                 raise InvalidMeshError("center='mass' needs a triangle mesh")
-            com = np.asarray(mesh_for_mass.center_mass, dtype=np.float64)
+            if not nmod.all_closed(faces):
+                c = nmod.surface_centroid(points_file, faces)
+                if not np.all(np.isfinite(c)):
+                    raise InvalidMeshError("the surface centroid is not finite (all faces of zero area?)")
+                return c, "surface_centroid", ("center='mass' on a mesh that is not closed: the area-weighted "
+                                               "surface centroid is used instead")
+            com = nmod.centre_of_mass(points_file, faces)
             if not np.all(np.isfinite(com)):
                 raise InvalidMeshError("the centre of mass is not finite (is the mesh closed?)")
-            return com, "mass"
+            return com, "mass", ""
         raise InvalidMeshError(f"center must be 'mass', 'centroid', 'file', None or a point, got {origin!r}")
     o = np.asarray(origin, dtype=np.float64).reshape(-1)
     if o.shape != (points_file.shape[1],) or not np.all(np.isfinite(o)):
         raise InvalidMeshError(f"a custom center must be a finite point of shape ({points_file.shape[1]},), got {origin!r}")
-    return o, "custom"
+    return o, "custom", ""
 
 
-def _build(points_file, normals, faces, center, name, mesh_for_mass=None) -> GraspObject:
+def _build(points_file, normals, faces, center, name, file_map=None, file_ids=None, info=None) -> GraspObject:
+    """The object from validated-here arrays, ids kept as given (the strict path of from_arrays)."""
     points_file = _as_array(points_file, "points", "f", name)
     normals = None if normals is None else _as_array(normals, "normals", "f", name)
     faces = _as_array(faces, "faces", "i", name)
     if faces.ndim != 2 or faces.shape[1] not in (2, 3):
         raise InvalidMeshError(f"faces must have shape (F, 3) (or (E, 2) for planar rings), got {faces.shape}")
     _validate(points_file, normals, faces, name)
-    if _is_mass(center) and mesh_for_mass is None and points_file.shape[1] == 3:
-        import trimesh
-        mesh_for_mass = trimesh.Trimesh(points_file, faces, process=False)
+    info = dict(info or {})
     with np.errstate(over="ignore", invalid="ignore"):
-        origin, kind = _origin(points_file, center, mesh_for_mass)
+        origin, kind, note = _origin(points_file, center, faces)
         points = points_file - origin
+    if note:
+        info.setdefault("changes", []).append(note)
+        info["center_fallback"] = note
     lam = _max_norm(points)
     if not lam > 0:
         raise InvalidMeshError(f"all vertices coincide with the origin (lambda = {lam}){' in ' + name if name else ''}")
@@ -267,109 +315,113 @@ def _build(points_file, normals, faces, center, name, mesh_for_mass=None) -> Gra
         raise InvalidMeshError(f"coordinates too large: max |p - origin| = {lam!r} overflows float64"
                                f"{' in ' + name if name else ''}")
     indptr, indices = edge_graph(faces, points.shape[0])
-    return GraspObject(points=points, normals=normals, faces=faces, indptr=indptr, indices=indices,
-                       lam=lam, origin=origin, origin_kind=kind, name=name)
+    nb, body = nmod.bodies(indptr, indices)
+    info["num_bodies"] = nb
+    info["center"] = kind
+    obj = GraspObject(points=points, normals=normals, faces=faces, indptr=indptr, indices=indices,
+                      lam=lam, origin=origin, origin_kind=kind, name=name, file_map=file_map,
+                      file_ids=file_ids, body=body, info=info)
+    if note:
+        warnings.warn(f"{name or 'mesh'}: {note}", MeshWarning, stacklevel=3)
+    return obj
 
 
-def _parse_obj(path):
-    """Read v, vn and f lines of a Wavefront .obj (faces fan-triangulated).
-
-    Returns points (S,3), per-vertex normals (S,3) or None, faces (F,3) 0-based.
-    """
-    vs, vns, faces, fnorm = [], [], [], []
-    try:
-        fh = open(path, "r", encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise InvalidMeshError(f"cannot read mesh file {path}: {exc.strerror or exc}") from None
-    with fh:
-        try:
-            lines = list(fh)
-        except OSError as exc:
-            raise InvalidMeshError(f"cannot read mesh file {path}: {exc.strerror or exc}") from None
-    vline, vnline = [], []
-    for lineno, line in enumerate(lines, 1):
-        if line.startswith("v "):
-            vs.append(line.split()[1:4])
-            vline.append(lineno)
-        elif line.startswith("vn "):
-            vns.append(line.split()[1:4])
-            vnline.append(lineno)
-        elif line.startswith("f "):
-            toks = line.split()[1:]
-            vid, nid = [], []
-            for t in toks:
-                parts = t.split("/")
-                try:
-                    vid.append(int(parts[0]))
-                    nid.append(int(parts[2]) if len(parts) >= 3 and parts[2] else 0)
-                except ValueError:
-                    raise InvalidMeshError(f"{path}:{lineno}: cannot read face token {t!r}") from None
-                if vid[-1] == 0:
-                    raise InvalidMeshError(f"{path}:{lineno}: face token {t!r} uses vertex index 0; "
-                                           f".obj indices start at 1")
-            if len(vid) < 3:
-                raise InvalidMeshError(f"{path}:{lineno}: a face needs 3 vertices, got {len(vid)}")
-            for k in range(1, len(vid) - 1):
-                faces.append((vid[0], vid[k], vid[k + 1]))
-                fnorm.append((nid[0], nid[k], nid[k + 1]))
-    points = _read_triples(path, vs, vline, "v")
-    nv = len(points)
-    f = np.array(faces, dtype=np.int64).reshape(-1, 3)
-    # .obj indices are 1-based; negative ones count from the end
-    f = np.where(f < 0, f + nv, f - 1)
-    if f.size and (f.min() < 0 or f.max() >= nv):
-        bad = int(np.argmax((f < 0).any(1) | (f >= nv).any(1)))
-        raise InvalidMeshError(f"{path}: face {bad} references vertex ids {(f[bad] + 1).tolist()} outside 1..{nv}")
-    normals = None
-    if vns:
-        vn = _read_triples(path, vns, vnline, "vn")
-        fn = np.array(fnorm, dtype=np.int64).reshape(-1, 3)
-        if (fn == 0).any():
-            raise InvalidMeshError(f"{path}: some faces carry no normal index (use 'f v//vn' throughout)")
-        fn = np.where(fn < 0, fn + len(vn), fn - 1)
-        if fn.min() < 0 or fn.max() >= len(vn):
-            raise InvalidMeshError(f"{path}: a face references a normal outside 1..{len(vn)}")
-        normals = np.full((nv, 3), np.nan)
-        vid, nid = f.ravel(), fn.ravel()
-        normals[vid] = vn[nid]
-        # each vertex must map to exactly one normal
-        conflict = np.any(np.abs(vn[nid] - normals[vid]) > 0, axis=1)
-        if conflict.any():
-            v = int(vid[np.argmax(conflict)])
-            raise InvalidMeshError(f"{path}: vertex {v} is given several different normals")
-    return points, normals, f
+def _weld_report(w: welding.Welded, V: int) -> list:
+    out = []
+    if w.merged:
+        out.append(f"{w.merged} of {V} file vertices welded into others at the same position "
+                   f"(tolerance {welding.WELD_TOL:g} x bounding-box diagonal)")
+    n_unref = int(w.dropped_vertices)
+    if n_unref:
+        out.append(f"{n_unref} file vertices dropped (no face uses them)")
+    for count, what in ((w.repeated_vertex_faces, "that repeat a vertex after welding"),
+                        (w.zero_area_faces, "of zero area"), (w.duplicate_faces, "repeated")):
+        if count:
+            out.append(f"{count} faces {what} removed")
+    return out
 
 
-def _read_triples(path, rows, linenos, tag) -> np.ndarray:
-    """(n, 3) float64 from the split 'v' / 'vn' lines, or InvalidMeshError naming the first bad line."""
-    try:
-        return np.array(rows, dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        for row, lineno in zip(rows, linenos):
-            try:
-                if len(row) != 3:
-                    raise ValueError
-                [float(x) for x in row]
-            except ValueError:
-                raise InvalidMeshError(f"{path}:{lineno}: malformed {tag!r} line: needs 3 numbers, got "
-                                       f"{' '.join(row)!r}") from None
-        raise InvalidMeshError(f"{path}: malformed {tag!r} line") from None  # pragma: no cover
+def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: str) -> GraspObject:
+    """Weld, choose normals (the policy), report every change once, build."""
+    if policy not in nmod.POLICIES:
+        raise InvalidMeshError(f"normals must be one of {nmod.POLICIES}, got {policy!r}")
+    points = _as_array(raw.points, "points", "f", name)
+    faces = _as_array(raw.faces, "faces", "i", name)
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise InvalidMeshError(f"faces must have shape (F, 3), got {faces.shape}" + (f" in {name}" if name else ""))
+    _validate(points, None, faces, name, stop_at_normals=True)
+    V = len(points)
+    w = welding.weld(points, faces)
+    where = f" in {name}" if name else ""
+    if not len(w.faces):
+        raise InvalidMeshError(f"no face is left after removing degenerate and repeated faces{where}")
+    changes = _weld_report(w, V)
+    indptr, indices = edge_graph(w.faces, len(w.points))
+    nb, body = nmod.bodies(indptr, indices)
+    if inward_normals is not None:
+        n = _as_array(inward_normals, "normals", "f", name)
+        if n.ndim == 2 and n.shape == (V, 3) and w.changed:
+            n = n[w.file_ids]
+        source = "given"
+    else:
+        ch = nmod.choose_normals(policy, w.points, w.faces, body, nb, raw.normals,
+                                 None if raw.corner_normals is None else raw.corner_normals[w.face_index])
+        if ch.normals is None:   # "file" and the file's normals do not give one per vertex
+            if ch.source == "some face corners carry no normal":
+                raise InvalidMeshError(f"{name}: some faces carry no normal index (use 'f v//vn' throughout)")
+            raise InvalidMeshError(f"{name}: vertex {int(w.file_ids[ch.changes[0]])} is given several different "
+                                   f"normals (normals='file' needs one per vertex; 'auto' or 'geometry' computes them)")
+        n, source = ch.normals, ch.source
+        changes += ch.changes
+        bad = np.linalg.norm(n, axis=1) == 0
+        if bad.any():
+            raise InvalidMeshError(f"vertex {int(w.file_ids[np.argmax(bad)])} has no geometric normal (the normals "
+                                   f"of its faces cancel){where}")
+    info = {"normals": policy, "normals_source": source, "changes": changes, "num_file_vertices": V,
+            "welded_vertices": w.merged, "dropped_vertices": w.dropped_vertices,
+            "removed_faces": w.repeated_vertex_faces + w.zero_area_faces + w.duplicate_faces,
+            "numbering": "object" if w.changed else "file"}
+    if changes:
+        warnings.warn(f"{name or 'mesh'}: " + "; ".join(changes), MeshWarning, stacklevel=3)
+    fmap = w.file_map if w.changed else None
+    fids = w.file_ids if w.changed else None
+    obj = _build(w.points, n, w.faces, center, name, file_map=fmap, file_ids=fids, info=info)
+    return obj
 
 
 def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.ndarray]] = "mass",
-                inward_normals: Optional[np.ndarray] = None) -> GraspObject:
-    """Load a Wavefront .obj mesh.
+                inward_normals: Optional[np.ndarray] = None, normals: str = "auto") -> GraspObject:
+    """Load a mesh file: ``.obj``, ``.stl`` (binary or ASCII), ``.ply``, ``.off``, ``.glb``, ``.gltf``.
 
-    Per-vertex normals in the file (``f v//vn``) are used as given: they must point
-    into the object and have unit length (checked to 1e-6, never flipped).  A file
-    without normals gets trimesh's outward vertex normals, negated.
+    The file becomes a surface (:mod:`icr_jax.welding`): corners at one position (exactly
+    equal, or within 1e-8 of the bounding-box diagonal) are one vertex, unreferenced vertices
+    are dropped, degenerate and repeated faces removed.  A clean file keeps every vertex id.
+    ``obj.file_ids`` / ``obj.file_map`` / ``obj.to_object_ids`` map between the numberings.
+
+    Normals (:mod:`icr_jax.normals`), one inward unit normal per welded vertex:
+
+    - ``"auto"`` (default): the file's normals where every welded vertex has one consistent
+      normal (its corners agree to 1e-6) of length within 1e-3 of 1: lengths within 1e-6 are used
+      exactly as written, the others renormalised; a body whose normals point outwards
+      (their sum against the geometric inward normals is negative) is turned inwards.
+      Otherwise (corners disagree, some missing, lengths off, none in the file): the
+      angle-weighted normals of the welded surface, oriented inwards per body.
+    - ``"file"``: the strict reference behaviour: one normal per vertex, unit to 1e-6, used as
+      given, never flipped (a file without normals gets the geometric ones).
+    - ``"geometry"``: always the angle-weighted inward normals.
+
+    Every change (welded, dropped, renormalised, flipped, recomputed, centre fallback) is
+    reported once with a :class:`MeshWarning` and listed in ``obj.info["changes"]``.
 
     Args:
-      path: the .obj file.
-      center: torque origin: ``"mass"`` (centre of mass of the closed mesh, as in the paper),
+      path: the mesh file.
+      center: torque origin: ``"mass"`` (centre of mass of the closed mesh, as in the paper; on a
+        mesh that is not closed, with a warning, the area-weighted surface centroid),
         ``"centroid"`` (mean of the vertices), ``None``/``"file"`` (the file origin, as icrcpp),
         or a point (3,) in file coordinates.
-      inward_normals: optional (S, 3) normals that replace the file's.
+      inward_normals: optional normals that replace the file's, (V, 3) in file numbering or
+        (S, 3) in object numbering (checked unit to 1e-6, used as given).
+      normals: ``"auto"``, ``"file"`` or ``"geometry"``.
     """
     if not isinstance(path, (str, os.PathLike)):
         raise InvalidMeshError(f"a mesh path must be a string or path, got {type(path).__name__}: {path!r}")
@@ -380,50 +432,44 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
         raise InvalidMeshError(f"no such mesh file: {path}")
     if os.path.isdir(path):
         raise InvalidMeshError(f"{path} is a directory, not a mesh file")
-    if not path.lower().endswith(".obj"):
-        import trimesh
-        try:
-            mesh = trimesh.load(path, process=False, force="mesh")
-        except Exception as exc:  # trimesh raises many kinds
-            raise InvalidMeshError(f"trimesh cannot read {path}: {exc}") from None
-        return from_trimesh(mesh, center=center, inward_normals=inward_normals, name=os.path.basename(path))
-    points, normals, faces = _parse_obj(path)
+    raw = formats.read_mesh(path)
     name = os.path.basename(path)
-    if inward_normals is not None:
-        normals = inward_normals
-    elif normals is None and len(faces) and len(points):
-        normals = -_outward_normals(points, faces)
-    return _build(points, normals, faces, center, name)
+    try:
+        return _from_raw(raw, center, inward_normals, normals, name)
+    except InvalidMeshError as exc:
+        msg = str(exc)
+        raise InvalidMeshError(msg if (name in msg or path in msg) else f"{path}: {msg}") from None
 
 
 def from_trimesh(mesh, center: Optional[Union[str, np.ndarray]] = "mass",
-                 inward_normals: Optional[np.ndarray] = None, name: str = "") -> GraspObject:
-    """Build an object from a ``trimesh.Trimesh``.
+                 inward_normals: Optional[np.ndarray] = None, name: str = "", normals: str = "auto") -> GraspObject:
+    """Build an object from a ``trimesh.Trimesh``, welded and with normals as :func:`load_object`.
 
-    trimesh's vertex normals point outward; they are negated unless ``inward_normals``
-    (S, 3) is given.  Vertex order is kept as in ``mesh.vertices``.
+    trimesh's vertex normals, when it holds some from the file, play the file's normals
+    (trimesh's convention is outward: ``"auto"`` turns them in); otherwise the normals are the
+    angle-weighted geometric ones.  Vertex order is kept as in ``mesh.vertices`` where clean.
     """
     if not (hasattr(mesh, "vertices") and hasattr(mesh, "faces")) or not hasattr(type(mesh), "vertex_normals"):
-        hint = " (a trimesh.Scene: use scene.dump(concatenate=True))" if hasattr(mesh, "geometry") else ""
+        hint = " (a trimesh.Scene: use scene.to_geometry())" if hasattr(mesh, "geometry") else ""
+        hint = hint.replace("to_geometry()", "dump(concatenate=True) or scene.to_geometry()")
         raise InvalidMeshError(f"from_trimesh needs a trimesh.Trimesh, got {type(mesh).__name__}{hint}")
     points = _as_array(mesh.vertices, "points", "f", name)
     faces = _as_array(mesh.faces, "faces", "i", name)
-    if inward_normals is None:
-        if points.ndim != 2 or faces.ndim != 2 or not len(points) or not faces.size:
-            normals = np.zeros_like(points)  # _validate names the real problem
-        else:
-            if faces.min() < 0 or faces.max() >= len(points):
-                _validate(points, points, faces, name)  # names the bad face
-            normals = -_outward_normals(points, faces, mesh)
-    else:
-        normals = inward_normals
-    return _build(points, normals, faces, center, name, mesh_for_mass=mesh if _is_mass(center) else None)
+    vn = corner = None
+    if formats._has_file_normals(mesh) and points.ndim == 2 and faces.ndim == 2 and faces.size:
+        vn = np.asarray(mesh.vertex_normals, dtype=np.float64)
+        corner = faces if vn.shape == points.shape else None
+        vn = vn if corner is not None else None
+    if inward_normals is None and points.ndim == 2 and points.shape[0] == 0:
+        raise InvalidMeshError(f"the mesh has no vertices{' in ' + name if name else ''}")
+    return _from_raw(formats.RawMesh(points, faces, vn, corner), center, inward_normals, normals, name)
 
 
 def from_arrays(points: np.ndarray, inward_normals: np.ndarray, faces: np.ndarray,
                 center: Optional[Union[str, np.ndarray]] = None, name: str = "") -> GraspObject:
     """Build an object from arrays: points (S, 3), inward unit normals (S, 3), faces (F, 3).
 
+    The strict path: nothing is welded, dropped or renormalised; ids are kept as given.
     ``center`` defaults to ``None`` (the arrays' own origin).
     """
     return _build(points, inward_normals, faces, center, name)

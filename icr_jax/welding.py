@@ -1,0 +1,149 @@
+"""Mesh stage, welding: one surface vertex per position, clean faces, the file <-> object id maps.
+
+A file's vertex list is not always its surface: seams (UV or sharp-edge splits in PLY, OFF,
+GLB exports) repeat a position, an STL file repeats every corner, convex-decomposition files
+carry vertices no face uses.  :func:`weld` turns such a list into the surface:
+
+- file vertices whose coordinates are exactly equal always become one object vertex; so do
+  vertices closer than ``WELD_TOL`` times the diagonal of the mesh's bounding box (the groups
+  are the connected components of the "closer than the tolerance" relation, so they may
+  chain);
+- faces that then repeat a vertex, faces of zero area (|cross product| at most
+  ``AREA_TOL`` x diagonal^2) and repeated faces (the same three vertices in any order; the
+  first is kept) are removed;
+- vertices no remaining face uses are dropped.
+
+Object ids follow the file's order: object vertex s is the group whose smallest file id is
+the s-th smallest such id, and takes that file vertex's coordinates exactly.  A clean file
+(no coincident positions, no unreferenced vertices, no degenerate or repeated faces) keeps
+every id and every coordinate.  Time: one sort of the corners plus a k-d tree query of the
+distinct positions, O(V log V).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+__all__ = ["WELD_TOL", "AREA_TOL", "Welded", "weld"]
+
+WELD_TOL = 1e-8    # relative to the bounding-box diagonal
+AREA_TOL = 1e-14   # |cross| relative to diagonal^2
+
+
+class Welded(NamedTuple):
+    """The welded surface.
+
+    Attributes:
+      points: (S, 3) float64 object vertex positions (file coordinates of each group's first vertex).
+      faces: (F', 3) int64 object faces.
+      face_index: (F',) int64 the file face behind each object face.
+      file_map: (V,) int64 object id of each file vertex, -1 where dropped (unreferenced).
+      file_ids: (S,) int64 the smallest file id behind each object vertex.
+      merged: file vertices that joined another one (V - S - dropped).
+      dropped_vertices, repeated_vertex_faces, zero_area_faces, duplicate_faces: counts.
+    """
+
+    points: np.ndarray
+    faces: np.ndarray
+    face_index: np.ndarray
+    file_map: np.ndarray
+    file_ids: np.ndarray
+    merged: int
+    dropped_vertices: int
+    repeated_vertex_faces: int
+    zero_area_faces: int
+    duplicate_faces: int
+
+    @property
+    def changed(self) -> bool:
+        return bool(self.merged or self.dropped_vertices or self.repeated_vertex_faces
+                    or self.zero_area_faces or self.duplicate_faces)
+
+
+def _exact_groups(points: np.ndarray) -> np.ndarray:
+    """(V,) group label of every point, equal labels exactly for equal coordinates (-0.0 == 0.0)."""
+    p = points + 0.0   # + 0.0 turns -0.0 into 0.0
+    order = np.lexsort(p.T[::-1])
+    q = p[order]
+    new = np.ones(len(q), bool)
+    new[1:] = (q[1:] != q[:-1]).any(axis=1)
+    lab = np.empty(len(q), np.int64)
+    lab[order] = np.cumsum(new) - 1
+    return lab
+
+
+def _near_groups(points: np.ndarray, tol: float) -> np.ndarray:
+    """(V,) component label of the relation "closer than tol" (labels 0..G-1)."""
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    if tol <= 0 or n < 2:
+        return np.arange(n)
+    pairs = cKDTree(points).query_pairs(tol, output_type="ndarray")
+    if not len(pairs):
+        return np.arange(n)
+    g = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+def _first_order(labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Relabel groups by their smallest member: (new label of every member, smallest member of every group)."""
+    first = np.full(count, np.iinfo(np.int64).max, np.int64)
+    np.minimum.at(first, labels, np.arange(len(labels)))
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(count, np.int64)
+    rank[order] = np.arange(count)
+    return rank[labels], first[order]
+
+
+def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded:
+    """Weld a vertex list (V, 3) with faces (F, 3) (ids already checked in 0..V-1) into a surface."""
+    V = len(points)
+    faces = np.asarray(faces, np.int64)
+    diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if V else 0.0
+    used = np.zeros(V, bool)
+    used[faces.ravel()] = True
+    # exact groups first (cheap, and they hold seams and soups); the tolerance then joins
+    # the distinct positions that are merely close
+    ex = _exact_groups(points[used]) if used.any() else np.zeros(0, np.int64)
+    n_ex = int(ex.max()) + 1 if ex.size else 0
+    rep = np.zeros(n_ex, np.int64)
+    rep[ex[::-1]] = np.arange(len(ex))[::-1]           # one member of each exact group
+    near = _near_groups(points[used][rep], tol * diag)
+    lab = near[ex]
+    used_ids = np.flatnonzero(used)
+    n_groups = int(lab.max()) + 1 if lab.size else 0
+    obj_of_used, first_used = _first_order(lab, n_groups)
+    vmap = np.full(V, -1, np.int64)
+    vmap[used_ids] = obj_of_used
+    f = vmap[faces]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    n_rep = int((~keep).sum())
+    file_ids0 = used_ids[first_used]
+    P = points[file_ids0]
+    a, b, c = P[f[:, 0]], P[f[:, 1]], P[f[:, 2]]
+    cross = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    zero = keep & ~(cross > AREA_TOL * diag * diag)
+    keep &= ~zero
+    idx = np.flatnonzero(keep)
+    s = np.ascontiguousarray(np.sort(f[idx], axis=1))
+    order = np.lexsort(s.T[::-1])
+    q = s[order]
+    uniq = np.ones(len(idx), bool)
+    # among equal rows the stable sort keeps file order: the first of each run is kept
+    uniq[order[1:]] = (q[1:] != q[:-1]).any(axis=1)
+    n_dup = int(len(idx) - uniq.sum())
+    idx = idx[uniq]
+    f = f[idx]
+    # vertices left without a face (their faces were all removed) are dropped too
+    alive = np.zeros(n_groups, bool)
+    alive[f.ravel()] = True
+    renum = np.cumsum(alive) - 1
+    f = renum[f]
+    file_map = np.where(vmap >= 0, np.where(alive[np.maximum(vmap, 0)], renum[np.maximum(vmap, 0)], -1), -1)
+    return Welded(points=P[alive], faces=f, face_index=idx, file_map=file_map, file_ids=file_ids0[alive],
+                  merged=int(used.sum()) - n_groups, dropped_vertices=int((file_map < 0).sum()),
+                  repeated_vertex_faces=n_rep, zero_area_faces=int(zero.sum()), duplicate_faces=n_dup)
