@@ -1,4 +1,4 @@
-"""Measures on computed regions: region centres, the uncertainty grasp index, vertex snapping.
+"""Measures on computed regions: areas, radii, centres, the uncertainty grasp index, snapping.
 
 Every function takes the :class:`~icr_jax.mesh.GraspObject` the regions were computed on and
 either an :class:`~icr_jax.result.ICRResult`, its ``to_json()`` dict, or anything with
@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import connected_components, shortest_path
 
 from .errors import InvalidOptionError
 
-__all__ = ["region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]
+__all__ = ["vertex_areas", "region_areas", "region_radii", "region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]
 
 
 def _unpack(result):
@@ -48,6 +48,86 @@ def _region_graph(obj, ids: np.ndarray):
     w = np.maximum(w, np.finfo(float).tiny)
     k = len(ids)
     return coo_matrix((w, (local[a], local[b])), shape=(k, k)).tocsr()
+
+
+def vertex_areas(obj) -> np.ndarray:
+    """(S,) each vertex's share of the surface: one third of the area of every face it is on.
+
+    Units: the mesh's length unit squared.  The shares add up to the surface area.  For a planar
+    object (ring edges) the share is half of each adjacent edge's length (length units).
+    """
+    f = np.asarray(obj.faces, dtype=np.int64)
+    p = obj.points[f]
+    if f.shape[1] == 3:
+        a = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    else:
+        a = np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
+    k = f.shape[1]
+    return np.bincount(f.ravel(), weights=np.repeat(a / k, k), minlength=obj.num_points)
+
+
+def region_areas(obj, masks, areas: Optional[np.ndarray] = None) -> np.ndarray:
+    """(..., N) surface area of every region: the sum of its vertices' :func:`vertex_areas`.
+
+    Args:
+      masks: (..., N, S) bool region masks (e.g. ``ICRResult.masks`` (N, S) or
+        ``BatchResult.masks`` (B, N, S)).
+      areas: (S,) precomputed vertex areas (default: computed here).
+    Units: the mesh's length unit squared.  An empty region has area 0.
+    """
+    m = np.asarray(masks, dtype=bool)
+    a = vertex_areas(obj) if areas is None else np.asarray(areas, dtype=np.float64)
+    return (m.reshape(-1, m.shape[-1]).astype(np.float64) @ a).reshape(m.shape[:-1])
+
+
+def region_radii(obj, masks, seeds) -> np.ndarray:
+    """(..., N) how far each finger may miss in every direction: the shortest distance along the
+    mesh edges (Euclidean edge lengths) from the seed to the nearest vertex outside its region.
+
+    Such a path runs through region vertices until its last edge (the first vertex outside ends
+    it), so all regions are solved by one multi-source Dijkstra on a block-diagonal graph: each
+    region's own edges plus one sink per region joined to the region's boundary vertices.
+    ``inf`` where the region covers the seed's whole body (no vertex outside is reachable),
+    ``nan`` where the region is empty (status not OK) or does not hold its seed.
+
+    Args:
+      masks: (..., N, S) bool region masks; seeds: (..., N) seed vertex ids.
+    Units: the mesh's length unit.
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    m = np.asarray(masks, dtype=bool)
+    shape = m.shape[:-1]
+    S = m.shape[-1]
+    m = m.reshape(-1, S)
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    P = m.shape[0]
+    if seeds.shape != (P,):
+        raise InvalidOptionError(f"seeds must have shape {shape}, got {np.shape(seeds)}")
+    prob, vert = np.nonzero(m)                 # region vertices, sorted by (problem, vertex)
+    T = len(prob)
+    key = prob * S + vert
+    deg = np.diff(obj.indptr)[vert]
+    src = np.repeat(np.arange(T), deg)
+    starts = np.repeat(obj.indptr[vert], deg)
+    nbr = np.asarray(obj.indices, dtype=np.int64)[starts + np.arange(len(src)) - np.repeat(np.cumsum(deg) - deg, deg)]
+    w = np.maximum(np.linalg.norm(obj.points[vert[src]] - obj.points[nbr], axis=1), np.finfo(float).tiny)
+    k2 = prob[src] * S + nbr
+    pos = np.minimum(np.searchsorted(key, k2), max(T - 1, 0))
+    inside = (key[pos] == k2) if T else np.zeros(0, bool)
+    dst = np.where(inside, pos, T + prob[src])  # outside neighbours all lead to the region's sink
+    order = np.lexsort((w, dst, src))           # the shortest of parallel edges first
+    src, dst, w = src[order], dst[order], w[order]
+    first = np.ones(len(src), bool)
+    first[1:] = (src[1:] != src[:-1]) | (dst[1:] != dst[:-1])
+    G = coo_matrix((w[first], (src[first], dst[first])), shape=(T + P, T + P)).tocsr()
+    spos = np.minimum(np.searchsorted(key, np.arange(P) * S + seeds), max(T - 1, 0))
+    has = (key[spos] == np.arange(P) * S + seeds) if T else np.zeros(P, bool)
+    out = np.full(P, np.nan)
+    if has.any():
+        d = dijkstra(G, directed=False, indices=spos[has], min_only=True)
+        out[has] = d[T + np.flatnonzero(has)]
+    return out.reshape(shape)
 
 
 def region_medoid(obj, region, seed: Optional[int] = None) -> int:

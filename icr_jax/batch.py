@@ -31,6 +31,7 @@ from .gws import grasp_wrench_space
 from .icr import (MAX_RUNS, PESSIMISTIC_RUNS, PreparedGrasp, check_grasp, check_options, conditions, decision_band, default_contact,
                   default_tws, device_tables, finish_problems, float_dtype, hull_failed, prepare_grasp, raise_for,
                   resolve_on_host)
+from .analysis import region_areas, region_radii
 from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
@@ -55,6 +56,8 @@ class BatchResult(NamedTuple):
       messages: list of B strings, why a status is not OK ("" if OK).
       host_decisions: (B,) vertices re-decided on the host; lp_solves: (B,) HiGHS solves.
       conditions: the parameters (JSON-ready).
+      areas: (B, N) region surface areas, mesh units^2; radii: (B, N) edge-path distance from each
+        seed to the nearest vertex outside its region, mesh units (see icr_jax.analysis).
       timing_s: seconds in "hull" (wall time of the host preparation: Qhull, eps and zones,
         all threads), "kernel", "host", "total", and "compile" (first-call kernel time of each
         new bucket shape, included in "kernel").  The kernels run while the host prepares the
@@ -73,6 +76,8 @@ class BatchResult(NamedTuple):
     lp_solves: np.ndarray
     conditions: dict
     timing_s: dict
+    areas: Optional[np.ndarray] = None
+    radii: Optional[np.ndarray] = None
 
     @property
     def regions(self) -> list:
@@ -467,7 +472,8 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
         tws_radius=np.array([p.tws_radius for p in preps]),
         qhull_options=[p.gws.qhull_options if p.gws is not None else "" for p in preps],
         messages=[p.message for p in preps], host_decisions=n_host, lp_solves=n_lp,
-        conditions=conds, timing_s=timing)
+        conditions=conds, timing_s=timing, areas=region_areas(obj, masks),
+        radii=region_radii(obj, masks, np.stack([p.grasp for p in preps]) if B else np.zeros((0, N), np.int64)))
 
 
 _seen_shapes: set = set()

@@ -16,6 +16,7 @@ from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError
                      InvalidTaskError, NotForceClosureError, TWSNotContainedError)
 from .gws import GraspWrenchSpace, grasp_wrench_space
 from .inclusion import TESTS, band_for, decide_host, primitive_host
+from .analysis import region_areas, region_radii
 from .mesh import GraspObject
 from .result import ICRResult, Status
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace, epsilon, radius
@@ -412,7 +413,11 @@ def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
         "test": test,
         "explore": explore,
         "dtype": jnp.dtype(dtype).name,
+        "normals": obj.info.get("normals", "given"),
+        "numbering": "object",
     }
+    if obj.info.get("center_fallback"):
+        d["center_fallback"] = obj.info["center_fallback"]
     if grasp is not None:
         d["grasp"] = [int(x) for x in grasp]
     return d
@@ -431,7 +436,7 @@ def make_result(obj, prep, masks, conds, timing, n_host=0, n_lp=0) -> ICRResult:
         num_facets=gws.num_facets if gws is not None else 0,
         num_zones=prep.zones.count if prep.zones is not None else np.zeros(N, np.int64),
         host_decisions=n_host, lp_solves=n_lp, conditions=conds, timing_s=timing, message=prep.message,
-        gws=gws)
+        gws=gws, areas=region_areas(obj, masks), radii=region_radii(obj, masks, prep.grasp))
 
 
 def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,

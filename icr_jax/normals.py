@@ -9,10 +9,10 @@ Orientation, per body (a connected component of the welded surface):
 
 - a closed body (every edge shared by exactly two faces, wound consistently) is oriented by
   its signed volume: positive means its faces are wound outwards;
-- an open body is oriented by the generalized winding number (the solid angle the body's
-  faces subtend, over 4 pi) at the centroids of up to 64 of its faces, each face's own
-  contribution left out: about +1/2 where the winding faces outwards, -1/2 where it faces
-  inwards, near 0 for a surface that encloses nothing.  The area-weighted mean decides when
+- an open body is oriented by the generalized winding number (the solid angle the mesh's
+  faces subtend, over 4 pi; closed bodies already turned outwards) at the centroids of up to
+  64 of the body's faces, each face's own contribution left out: about +1/2 where the winding
+  faces outwards, -1/2 where it faces inwards, near 0 for a surface that encloses nothing.  The area-weighted mean decides when
   its magnitude exceeds ``OPEN_MIN`` (0.05); otherwise the body's orientation cannot be told
   and the winding is taken as outward (the convention of OBJ, STL, PLY and glTF writers), and
   that is reported.
@@ -107,8 +107,43 @@ class Orientation(NamedTuple):
     measure: float   # signed volume (closed) or mean winding number (open)
 
 
-def orientation(points: np.ndarray, faces: np.ndarray) -> Orientation:
-    """Orientation of one body's faces (see the module docstring)."""
+def _winding(p: np.ndarray, faces: np.ndarray, sample: np.ndarray, others: np.ndarray) -> float:
+    """Area-weighted mean generalized winding number of ``others`` faces (F', 3) at the centroids
+    of the faces ``sample`` (indices into ``faces``), each sample's own face left out."""
+    tri = p[faces]
+    area = face_areas(p, faces)[sample]
+    w = np.zeros(len(sample))
+    tri_o = p[others]
+    step = max(1, int(5e5 // max(len(others), 1)))
+    for i in range(0, len(sample), step):
+        sel = sample[i:i + step]
+        om = _solid_angle_sum(tri[sel].mean(axis=1), tri_o)
+        own = _find_rows(others, faces[sel])
+        hit = own >= 0
+        om[np.flatnonzero(hit), own[hit]] = 0.0     # the face's own (principal value) contribution
+        w[i:i + step] = om.sum(axis=1) / (4 * np.pi)
+    return float(np.average(w, weights=area)) if area.sum() > 0 else 0.0
+
+
+def _find_rows(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Index in ``table`` of each row of ``rows`` (-1 if absent); rows are small (samples)."""
+    out = np.full(len(rows), -1, np.int64)
+    for i, r in enumerate(rows):
+        hit = np.flatnonzero((table == r).all(axis=1))
+        if hit.size:
+            out[i] = hit[0]
+    return out
+
+
+def orientation(points: np.ndarray, faces: np.ndarray, context: Optional[np.ndarray] = None) -> Orientation:
+    """Orientation of one body's faces (see the module docstring).
+
+    Args:
+      points: (S, 3) all vertices; faces: (F_b, 3) the body's faces.
+      context: (F, 3) every face of the mesh, wound as it is best known (closed bodies outward);
+        an open body's winding number is taken against all of them (an open inner wall is told
+        by the outer wall around it).  Default: the body's own faces.
+    """
     c = points.mean(axis=0)
     size = float(np.abs(points - c).max()) or 1.0
     p = (points - c) / size
@@ -117,36 +152,40 @@ def orientation(points: np.ndarray, faces: np.ndarray) -> Orientation:
         vol = float(np.einsum("fi,fi->f", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum()) / 6.0
         if vol != 0.0:
             return Orientation(1 if vol > 0 else -1, True, True, vol * size ** 3)
-    tri = p[faces]
-    area = face_areas(p, faces)
-    k = min(_SAMPLES, len(faces))
+    ctx = faces if context is None else context
+    k = min(_SAMPLES, len(faces), max(8, int(2e7 // len(ctx))))   # bounded work on big meshes
     pick = np.unique(np.linspace(0, len(faces) - 1, k).round().astype(np.int64))
-    w = np.zeros(len(pick))
-    step = max(1, int(2e6 // max(len(faces), 1)))
-    for i in range(0, len(pick), step):
-        sel = pick[i:i + step]
-        om = _solid_angle_sum(tri[sel].mean(axis=1), tri)
-        om[np.arange(len(sel)), sel] = 0.0          # the face's own (principal value) contribution
-        w[i:i + step] = om.sum(axis=1) / (4 * np.pi)
-    m = float(np.average(w, weights=area[pick])) if area[pick].sum() > 0 else 0.0
+    m = _winding(p, faces, pick, ctx)
     if abs(m) > OPEN_MIN:
         return Orientation(1 if m > 0 else -1, False, True, m)
     return Orientation(1, False, False, m)
 
 
 def inward_geometry(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbodies: int):
-    """Inward angle-weighted normals (S, 3) and the Orientation of every body."""
+    """Inward angle-weighted normals (S, 3) and the Orientation of every body.
+
+    Closed bodies are oriented first (signed volume); open ones then by the winding number of
+    the whole mesh, closed bodies turned outwards in it.
+    """
     n = angle_weighted_normals(points, faces)
     fb = body[faces[:, 0]]
-    orients = []
     order = np.argsort(fb, kind="stable")
     cuts = np.searchsorted(fb[order], np.arange(nbodies + 1))
+    per = [order[cuts[b]:cuts[b + 1]] for b in range(nbodies)]
+    orients = [None] * nbodies
     for b in range(nbodies):
-        fi = order[cuts[b]:cuts[b + 1]]
-        verts = np.unique(faces[fi])
-        local = np.searchsorted(verts, faces[fi])
-        o = orientation(points[verts], local)
-        orients.append(o)
+        if _closed(faces[per[b]]):
+            orients[b] = orientation(points, faces[per[b]])
+    if any(o is None for o in orients):
+        ctx = faces.copy()
+        for b, o in enumerate(orients):
+            if o is not None and o.sign < 0:
+                ctx[per[b]] = ctx[per[b]][:, ::-1]
+        for b in range(nbodies):
+            if orients[b] is None:
+                orients[b] = orientation(points, faces[per[b]], ctx)
+    for b, o in enumerate(orients):
+        verts = np.unique(faces[per[b]])
         n[verts] *= -o.sign            # outward winding -> negate to point in
     return n, orients
 

@@ -43,6 +43,9 @@ class ICRResult:
       timing_s: seconds spent in "hull" (Qhull, eps, zones), "kernel" (jitted tests and growth,
         compile included on a first call), "host" (host re-decisions), "total".
       message: why the status is not OK.
+      areas: (N,) region surface areas, mesh units^2 (analysis.region_areas; 0 if empty).
+      radii: (N,) shortest edge-path distance from each seed to the nearest vertex outside its
+        region, mesh units (analysis.region_radii; inf if the region covers its body, nan if empty).
     """
 
     regions: tuple
@@ -61,6 +64,8 @@ class ICRResult:
     timing_s: dict
     message: str = ""
     gws: Optional[Any] = None
+    areas: Optional[np.ndarray] = None
+    radii: Optional[np.ndarray] = None
 
     @property
     def ok(self) -> bool:
@@ -92,6 +97,8 @@ class ICRResult:
             "lp_solves": int(self.lp_solves),
             "conditions": self.conditions,
             "timing_s": {k: float(v) for k, v in self.timing_s.items()},
+            "areas": None if self.areas is None else [_num(x) for x in self.areas],
+            "radii": None if self.radii is None else [_num(x) for x in self.radii],
         }
 
 
