@@ -15,7 +15,8 @@ from scipy.sparse.csgraph import connected_components, shortest_path
 
 from .errors import InvalidOptionError
 
-__all__ = ["vertex_areas", "region_areas", "region_radii", "region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]
+__all__ = ["vertex_areas", "region_areas", "region_radii", "region_measures", "display_units", "regions_as_masks",
+           "file_regions", "region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]
 
 
 def _unpack(result):
@@ -128,6 +129,51 @@ def region_radii(obj, masks, seeds) -> np.ndarray:
         d = dijkstra(G, directed=False, indices=spos[has], min_only=True)
         out[has] = d[T + np.flatnonzero(has)]
     return out.reshape(shape)
+
+
+def regions_as_masks(obj, regions) -> np.ndarray:
+    """(N, S) bool masks of N regions given as vertex id lists."""
+    m = np.zeros((len(regions), obj.num_points), bool)
+    for n, r in enumerate(regions):
+        m[n, np.asarray(r, dtype=np.int64).reshape(-1)] = True
+    return m
+
+
+def region_measures(obj, result) -> tuple[np.ndarray, np.ndarray]:
+    """((N,) areas, (N,) radii) of a result: its own ``areas`` / ``radii`` when it has them
+    (ICRResult, or its to_json dict), else computed from its regions and grasp."""
+    get = result.get if isinstance(result, dict) else (lambda k: getattr(result, k, None))
+    areas, radii = get("areas"), get("radii")
+    if areas is not None and radii is not None:
+        f = lambda xs: np.array([np.nan if x is None else float(x) for x in xs])  # noqa: E731
+        return f(areas), f(radii)
+    regions, grasp = _unpack(result)
+    m = regions_as_masks(obj, regions)
+    return region_areas(obj, m), region_radii(obj, m, grasp)
+
+
+def display_units(obj) -> tuple[str, float]:
+    """(unit label, factor) to show lengths in: ``("mm", 1000.0)`` when the mesh looks like it is
+    in metres (bounding-box diagonal at most 3: a graspable object), else ``("", 1.0)`` (the
+    mesh's own unit, whatever it is)."""
+    P = obj.points
+    diag = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if len(P) else 0.0
+    return ("mm", 1000.0) if 0 < diag <= 3.0 else ("", 1.0)
+
+
+def file_regions(obj, regions) -> list:
+    """Regions in the file's numbering: every file vertex welded into a region vertex, sorted."""
+    out = []
+    for r in regions:
+        r = np.asarray(r, dtype=np.int64).reshape(-1)
+        if obj.welded:
+            sel = np.zeros(obj.num_points, bool)
+            sel[r] = True
+            fm = obj.file_map
+            out.append(np.flatnonzero((fm >= 0) & sel[np.maximum(fm, 0)]))
+        else:
+            out.append(np.sort(r))
+    return out
 
 
 def region_medoid(obj, region, seed: Optional[int] = None) -> int:

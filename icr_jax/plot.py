@@ -19,9 +19,10 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from .analysis import display_units, region_areas, region_measures, regions_as_masks
 from .errors import InvalidOptionError
 
-__all__ = ["render_png", "render_figure", "show", "plotly_figure", "VIEWS", "region_colours"]
+__all__ = ["render_png", "render_figure", "show", "plotly_figure", "VIEWS", "region_colours", "region_views"]
 
 #: Named camera directions (elevation, azimuth) in degrees, matplotlib's convention: the camera
 #: looks from the direction (cos e cos a, cos e sin a, sin e) towards the object (z is up).
@@ -115,6 +116,30 @@ def _default_title(obj, conds, regions):
 def _view_dir(elev: float, azim: float) -> np.ndarray:
     e, a = np.radians(elev), np.radians(azim)
     return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def region_views(obj, regions, grasp=None) -> list:
+    """One (elev, azim) view per non-empty region, looking at it along its mean outward normal.
+
+    The camera sits on the side the region faces (against the mean of its vertices' inward
+    normals), so every region is seen face on.  Regions whose normals cancel are looked at from
+    the direction of their centre as seen from the origin.
+    """
+    out = []
+    for n, r in enumerate(regions):
+        r = np.asarray(r, dtype=np.int64).reshape(-1)
+        if r.size == 0:
+            continue
+        d = -obj.normals[r].mean(axis=0)
+        if np.linalg.norm(d) < 1e-9:
+            d = obj.points[r].mean(axis=0)
+        if np.linalg.norm(d) < 1e-12:
+            d = np.array([0.0, -1.0, 0.0])
+        d = d / np.linalg.norm(d)
+        elev = float(np.degrees(np.arcsin(np.clip(d[2], -0.9998, 0.9998))))
+        azim = float(np.degrees(np.arctan2(d[1], d[0])))
+        out.append((f"finger {n + 1}", (elev, azim)))
+    return out or [_resolve_view(v) for v in ("front", "side", "top")]
 
 
 def _resolve_view(v):
@@ -327,7 +352,7 @@ def _ring_order(edges, S):
 
 # ----------------------------------------------------------------------------- public
 
-def render_figure(obj, result, views: Sequence = ("front", "side", "top"), title: Optional[str] = None,
+def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: Optional[str] = None,
                   panel_inches: float = 4.0, colours: Optional[Sequence[str]] = None,
                   marker_scale: float = 1.0):
     """A ``matplotlib.figure.Figure`` (Agg canvas, no pyplot) of the regions; see :func:`render_png`."""
@@ -342,7 +367,12 @@ def render_figure(obj, result, views: Sequence = ("front", "side", "top"), title
     if len(colours) < len(regions):
         raise InvalidOptionError(f"{len(regions)} regions need {len(regions)} colours, got {len(colours)}")
     planar = obj.dim == 2
-    resolved = [("plane", None)] if planar else [_resolve_view(v) for v in views]
+    if planar:
+        resolved = [("plane", None)]
+    elif isinstance(views, str) and views == "regions":
+        resolved = region_views(obj, regions, grasp)
+    else:
+        resolved = [_resolve_view(v) for v in views]
     if not resolved:
         raise InvalidOptionError("views must name at least one view")
     k = len(resolved)
@@ -368,10 +398,17 @@ def render_figure(obj, result, views: Sequence = ("front", "side", "top"), title
         else:
             _draw_3d(fig, rect, obj, regions, grasp, colours, view, label, marker_scale)
     handles = []
+    if (grasp >= 0).all():
+        areas, radii = region_measures(obj, result)
+    else:   # no seeds: no radii
+        areas, radii = region_areas(obj, regions_as_masks(obj, regions)), np.full(len(regions), np.nan)
+    unit, k_len = display_units(obj)
     for n, r in enumerate(regions):
         seed = f"seed {int(grasp[n])}, " if grasp[n] >= 0 else ""
         handles.append(Patch(facecolor=colours[n], edgecolor="black",
-                             label=f"finger {n + 1}: {seed}{len(r)} vertices"))
+                             label=f"finger {n + 1}: {seed}{len(r)} vertices, "
+                                   f"{_measure(areas[n] * k_len ** 2, unit + '²' if unit else 'units²')}, "
+                                   f"radius {_measure(radii[n] * k_len, unit or 'units')}"))
     if not planar:
         handles.append(Line2D([], [], marker="o", ls="none", mfc="none", mec="0.3", ms=9,
                               label="seed hidden in this view"))
@@ -391,7 +428,13 @@ def render_figure(obj, result, views: Sequence = ("front", "side", "top"), title
     return fig
 
 
-def render_png(obj, result, path: Union[str, os.PathLike], views: Sequence = ("front", "side", "top"),
+def _measure(x: float, unit: str) -> str:
+    if not np.isfinite(x):
+        return "whole body" if x == np.inf else "n/a"
+    return f"{x:.3g} {unit}"
+
+
+def render_png(obj, result, path: Union[str, os.PathLike], views: Union[str, Sequence] = "regions",
                dpi: int = 110, title: Optional[str] = None, panel_inches: float = 4.0,
                colours: Optional[Sequence[str]] = None, marker_scale: float = 1.0) -> str:
     """Write a PNG of the regions of ``result`` on ``obj``; headless (Agg), pyplot untouched.
@@ -400,9 +443,13 @@ def render_png(obj, result, path: Union[str, os.PathLike], views: Sequence = ("f
       obj: the GraspObject the result was computed on.
       result: an ICRResult, its ``to_json()`` dict, or anything with ``regions`` and ``grasp``.
       path: the PNG file (parent directories are created).
-      views: camera views side by side: names from :data:`VIEWS` ("front", "back", "side",
-        "left", "top", "bottom", "iso") or (elevation, azimuth) pairs in degrees.  Ignored for
-        planar objects (one 2-D panel).
+      views: ``"regions"`` (default: one view per finger, looking at its region along the
+        region's mean outward normal, :func:`region_views`, so that no region hides), or camera
+        views side by side: names from :data:`VIEWS` ("front", "back", "side", "left", "top",
+        "bottom", "iso") or (elevation, azimuth) pairs in degrees.  Ignored for planar objects
+        (one 2-D panel).  The legend gives each region's size, area and radius (the distance
+        along the surface from the seed to the region's border), in mm and mm² for a mesh in
+        metres (:func:`icr_jax.analysis.display_units`).
       dpi: resolution; the image is ``panel_inches * len(views) * dpi`` pixels wide.
       title: figure title (default: model, contact, TWS, test and number of ICR points).
       panel_inches: width and height of one view.

@@ -63,12 +63,31 @@ def test_region_faces_coloured(cup, cup_result):
 
 
 def test_render_from_json_dict_and_default_views(tmp_path, cup, cup_result):
+    """Default views: one per finger, facing its region; every region shows in its own panel."""
     path = tmp_path / "j.png"
-    plot.render_png(cup, cup_result.to_json(), path, dpi=50)
+    plot.render_png(cup, cup_result.to_json(), path, dpi=50, colours=COLOURS)
     img = imread(path)
-    assert img.shape[1] == 3 * 4 * 50
-    for c in plot.region_colours(4):
-        assert colour_pixels(img, c, tol=0.03) > 0
+    assert img.shape[1] == 4 * 4 * 50
+    fig = plot.render_figure(cup, cup_result, colours=COLOURS)
+    legend_px = int(round((0.15 + 0.25 * 2) / fig.get_size_inches()[1] * img.shape[0]))
+    panels = np.array_split(img[: img.shape[0] - legend_px], 4, axis=1)
+    for c, panel in zip(COLOURS, panels):
+        assert colour_pixels(panel, c) > 5, c
+
+
+def test_default_views_face_the_regions(cup, cup_result):
+    views = plot.region_views(cup, cup_result.regions)
+    assert len(views) == 4
+    for (label, (elev, azim)), r in zip(views, cup_result.regions):
+        d = plot._view_dir(elev, azim)
+        assert (cup.normals[r] @ d < 0).mean() > 0.9, label     # the camera is on the side the region faces
+
+
+def test_legend_shows_area_and_radius_in_mm(cup, cup_result):
+    fig = plot.render_figure(cup, cup_result)
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    a, r = cup_result.areas[0] * 1e6, cup_result.radii[0] * 1e3
+    assert f"{a:.3g} mm²" in texts[0] and f"radius {r:.3g} mm" in texts[0], texts[0]
 
 
 def test_render_is_fast(tmp_path, cup, cup_result):
