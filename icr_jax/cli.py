@@ -102,8 +102,8 @@ def _vertex_id(text: str) -> int:
 
 # ----------------------------------------------------------------------------- option groups
 
-MODEL_HELP = ("a Wavefront .obj mesh with inward per-vertex normals (other formats via trimesh), "
-              "or the word 'cup' for the bundled cup of the paper")
+MODEL_HELP = ("a mesh file (.obj, .stl, .ply, .off, .glb, .gltf; corners at one position are welded, "
+              "see --normals), or the word 'cup' for the bundled cup of the paper")
 
 
 def add_model_arguments(p: argparse.ArgumentParser, positional: bool = True) -> None:
@@ -114,6 +114,20 @@ def add_model_arguments(p: argparse.ArgumentParser, positional: bool = True) -> 
                    help="torque origin: 'mass' = centre of mass of the closed mesh (the paper's choice), "
                         "'centroid' = mean of the vertices, 'file' = the file's own origin (what icrcpp "
                         "uses). Every result records it under conditions.origin (default: %(default)s)")
+    p.add_argument("--normals", choices=("auto", "file", "geometry"), default="auto",
+                   help="inward vertex normals: 'auto' = the file's where each welded vertex has one "
+                        "consistent near-unit normal (renormalised, turned inwards), else the surface's "
+                        "angle-weighted ones; 'file' = the file's exactly, strict (icrcpp reproduction); "
+                        "'geometry' = always the surface's (default: %(default)s)")
+
+
+def add_ids_argument(p: argparse.ArgumentParser) -> None:
+    """--ids: the numbering of grasp and region ids on the command line and in the JSON."""
+    p.add_argument("--ids", choices=("file", "object"), default="file",
+                   help="vertex numbering of --grasp and of the printed and saved regions: 'file' = "
+                        "positions in the file's vertex list (a region lists every file vertex welded "
+                        "into it), 'object' = the welded object's own ids. The same for a clean file "
+                        "(default: %(default)s); the JSON records it as 'numbering'")
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:
@@ -176,9 +190,9 @@ def add_output_arguments(p: argparse.ArgumentParser, json_required: bool = False
     g.add_argument("--png", metavar="OUT.png",
                    help="also draw the regions on the mesh into this PNG (needs matplotlib); parent "
                         "directories are created")
-    g.add_argument("--views", type=parse_views, default="front,side,top", metavar="V1,V2,...",
-                   help="comma-separated camera views for --png: front, back, side, left, top, bottom, iso "
-                        "(default: %(default)s)")
+    g.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
+                   help="camera views for --png: 'regions' (one per finger, facing its region) or "
+                        "comma-separated names: front, back, side, left, top, bottom, iso (default: %(default)s)")
     g.add_argument("--dpi", type=_number("int", 20, 1000), default=110,
                    help="PNG resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
     g.add_argument("--title", default=None, help="PNG title (default: model, contact, TWS, test, ICR points)")
@@ -194,7 +208,7 @@ def enable_x64_if(args: argparse.Namespace) -> None:
         jax.config.update("jax_enable_x64", True)
 
 
-def load_model(name: str, center: str = "mass"):
+def load_model(name: str, center: str = "mass", normals: str = "auto"):
     """The GraspObject named on the command line ('cup' or a path)."""
     from . import data
     from .mesh import load_object
@@ -202,7 +216,7 @@ def load_model(name: str, center: str = "mass"):
     c = None if center == "file" else center
     if name == "cup" and not os.path.exists(name):
         return data.cup(center=c)
-    return load_object(name, center=c)
+    return load_object(name, center=c, normals=normals)
 
 
 def contact_from_args(args: argparse.Namespace):
@@ -228,6 +242,8 @@ def parse_views(text: str) -> tuple:
     """argparse type of --views: comma-separated names from icr_jax.plot.VIEWS."""
     from .plot import VIEWS
 
+    if text.strip() == "regions":
+        return "regions"
     views = tuple(v.strip() for v in text.split(",") if v.strip())
     bad = [v for v in views if v not in VIEWS]
     if not views or bad:
@@ -295,9 +311,20 @@ def print_summary(args, obj, payload: dict) -> None:
     _out(args, f"GWS: {payload.get('num_facets')} facets, insphere radius "
                f"{ir:.6g} ({payload.get('qhull_options')})" if ir is not None else "GWS: none")
     grasp = c.get("grasp", [])
+    from .analysis import display_units
+
+    unit, k = display_units(obj)
+    areas, radii = payload.get("areas") or [], payload.get("radii") or []
+    if payload.get("numbering") == "file" and obj.welded:
+        _out(args, "  (vertex ids in the file's numbering)")
     for n, r in enumerate(payload["regions"]):
         seed = grasp[n] if n < len(grasp) else "?"
-        _out(args, f"  finger {n + 1}  seed {seed:>6}  {len(r):5d} vertices:")
+        a = areas[n] if n < len(areas) else None
+        rad = radii[n] if n < len(radii) else None
+        size = (f", area {a * k * k:.4g} {unit + '^2' if unit else 'units^2'}" if a is not None else "") + \
+               (f", radius {rad * k:.4g} {unit or 'units'}" if rad is not None else
+                (", radius: the whole body" if n < len(radii) and payload.get("status") == "ok" else ""))
+        _out(args, f"  finger {n + 1}  seed {seed:>6}  {len(r):5d} vertices{size}:")
         _out(args, _ids_text(r))
     t = payload.get("timing_s", {})
     extra = ""
@@ -313,8 +340,9 @@ def print_summary(args, obj, payload: dict) -> None:
 def _configure_compute(p: argparse.ArgumentParser) -> None:
     add_model_arguments(p)
     p.add_argument("--grasp", type=_vertex_id, nargs="+", metavar="ID",
-                   help="the grasp: one 0-based vertex id per finger (position in the file's v list). "
+                   help="the grasp: one 0-based vertex id per finger (numbering: --ids). "
                         "Optional for MODEL 'cup' (default: icr_jax.data.CUP_GRASP, a 4-finger grasp)")
+    add_ids_argument(p)
     add_contact_arguments(p)
     add_tws_arguments(p)
     add_test_arguments(p)
@@ -329,14 +357,16 @@ def _run_compute(args: argparse.Namespace) -> int:
     enable_x64_if(args)
     contact = contact_from_args(args)
     tws = tws_from_args(args)
-    obj = load_model(args.model, args.center)
+    obj = load_model(args.model, args.center, args.normals)
     grasp = args.grasp
     if grasp is None:
         if args.model != "cup":
             raise CLIError("--grasp is required (one vertex id per finger) unless MODEL is 'cup'")
         grasp = list(data.CUP_GRASP)
+    elif args.ids == "file":
+        grasp = obj.to_object_ids(grasp).tolist()
     res = compute_icr(obj, grasp, contact=contact, tws=tws, test=args.test, explore=args.explore)
-    payload = res.to_json()
+    payload = in_numbering(obj, res.to_json(), args.ids)
     print_summary(args, obj, payload)
     if args.json:
         write_json(args.json, payload)
@@ -345,6 +375,20 @@ def _run_compute(args: argparse.Namespace) -> int:
         _render(obj, res, args.png, views, args.dpi, args.title)
         _out(args, f"wrote {args.png}")
     return 0
+
+
+def in_numbering(obj, payload: dict, ids: str) -> dict:
+    """The to_json payload with its regions and grasp in numbering ``ids`` ("file" or "object")."""
+    from .analysis import file_regions
+
+    payload["numbering"] = ids
+    payload.setdefault("conditions", {})["numbering"] = ids
+    if ids == "file":
+        c = payload["conditions"]
+        if c.get("grasp") is not None:
+            c["grasp"] = [int(x) for x in obj.to_file_ids(c["grasp"])]
+        payload["regions"] = [[int(v) for v in r] for r in file_regions(obj, payload["regions"])]
+    return payload
 
 
 def _render(obj, result, path, views, dpi, title):
@@ -365,12 +409,14 @@ def _configure_render(p: argparse.ArgumentParser) -> None:
                    help="the mesh the result was computed on: " + MODEL_HELP)
     p.add_argument("--png", required=True, metavar="OUT.png",
                    help="the PNG to write; parent directories are created")
-    p.add_argument("--views", type=parse_views, default="front,side,top", metavar="V1,V2,...",
-                   help="comma-separated camera views: front, back, side, left, top, bottom, iso "
-                        "(default: %(default)s)")
+    p.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
+                   help="'regions' (one view per finger, facing its region) or comma-separated camera "
+                        "views: front, back, side, left, top, bottom, iso (default: %(default)s)")
     p.add_argument("--dpi", type=_number("int", 20, 1000), default=110,
                    help="resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
     p.add_argument("--title", default=None, help="title (default: model, contact, TWS, test, ICR points)")
+    p.add_argument("--normals", choices=("auto", "file", "geometry"), default=None,
+                   help="normals policy to load MODEL with (default: the result's conditions.normals)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
 
@@ -387,11 +433,18 @@ def _run_render(args: argparse.Namespace) -> int:
         raise CLIError(f"{args.result} has no 'regions' list (write it with 'icr-jax compute --json')")
     conds = payload.get("conditions") or {}
     center = conds.get("origin", "mass")
-    obj = load_model(args.model, center if center in ("mass", "centroid", "file") else "mass")
+    pol = args.normals or (conds.get("normals") if conds.get("normals") in ("auto", "file", "geometry") else "auto")
+    obj = load_model(args.model, center if center in ("mass", "centroid", "file") else "mass", pol)
     nv = conds.get("num_vertices")
     if nv is not None and nv != obj.num_points:
         raise CLIError(f"{args.result} was computed on a mesh with {nv} vertices; {args.model} has "
                        f"{obj.num_points}")
+    grasp = conds.get("grasp")
+    if payload.get("numbering", conds.get("numbering")) == "file" and obj.welded:
+        import numpy as np
+
+        payload = dict(payload, regions=[np.unique(obj.to_object_ids(r)).tolist() for r in payload["regions"]],
+                       conditions=dict(conds, grasp=None if grasp is None else obj.to_object_ids(grasp).tolist()))
     try:
         ids = [int(v) for r in payload["regions"] for v in r]
     except (TypeError, ValueError):

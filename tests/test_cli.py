@@ -229,3 +229,69 @@ def test_console_process_exit_codes(tmp_path):
     assert p.stderr.strip().count("\n") == 0 and p.stderr.startswith("icr-jax: error: no such mesh file")
     p = subprocess.run(cmd + ["compute", "cup", "--bogus"], capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 2 and "unrecognized arguments: --bogus" in p.stderr
+
+
+# ----------------------------------------------------------------------------- meshes as users have them
+
+@pytest.fixture(scope="module")
+def unreferenced_obj(tmp_path_factory, cup):
+    """The cup with two unreferenced vertices in front: file id = object id + 2."""
+    P, N, F = cup.file_points(), cup.normals, cup.faces
+    lines = ["v 9 9 9", "v 8 8 8"] + ["v %.17g %.17g %.17g" % tuple(p) for p in P]
+    lines += ["vn %.17g %.17g %.17g" % tuple(n) for n in N]
+    lines += ["f " + " ".join(f"{i + 3}//{i + 1}" for i in f) for f in F]
+    p = tmp_path_factory.mktemp("mesh") / "cup_unref.obj"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+@pytest.mark.filterwarnings("ignore::icr_jax.mesh.MeshWarning")
+@pytest.mark.parametrize("ids", ["file", "object"])
+def test_compute_in_either_numbering(tmp_path, capsys, cup, unreferenced_obj, ids):
+    shift = 2 if ids == "file" else 0
+    grasp = [g + shift for g in data.CUP_GRASP]
+    out_json = tmp_path / "r.json"
+    rc, out, err = run_main(["compute", unreferenced_obj, "--grasp", *grasp, "--ids", ids, "--json", out_json], capsys)
+    assert rc == 0, err
+    payload = json.loads(out_json.read_text())
+    want = icr.compute_icr(cup, data.CUP_GRASP)
+    assert payload["numbering"] == ids and payload["conditions"]["numbering"] == ids
+    assert payload["regions"] == [(r + shift).tolist() for r in want.regions]
+    assert payload["conditions"]["grasp"] == grasp
+    np.testing.assert_allclose(payload["areas"], want.areas)
+    np.testing.assert_allclose(payload["radii"], want.radii)
+    # printed in mm (the cup is in metres)
+    assert f"area {want.areas[0] * 1e6:.4g} mm^2, radius {want.radii[0] * 1e3:.4g} mm" in out
+    # render reads the numbering back
+    png = tmp_path / "r.png"
+    rc, out, err = run_main(["render", out_json, "--model", unreferenced_obj, "--png", png, "--dpi", 30], capsys)
+    assert rc == 0, err and png.exists()
+
+
+@pytest.mark.filterwarnings("ignore::icr_jax.mesh.MeshWarning")
+def test_dropped_file_id_is_a_clear_error(capsys, unreferenced_obj):
+    rc, out, err = run_main(["compute", unreferenced_obj, "--grasp", 0, 575, 918, 1154], capsys)
+    assert rc == 1 and "dropped" in one_line_error(err)
+
+
+def test_normals_option(tmp_path, capsys, cup):
+    p = tmp_path / "out.obj"
+    P, N, F = cup.file_points(), cup.normals, cup.faces
+    lines = ["v %.17g %.17g %.17g" % tuple(x) for x in P] + ["vn %.17g %.17g %.17g" % tuple(-n) for n in N]
+    lines += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in f) for f in F]
+    p.write_text("\n".join(lines) + "\n")
+    want = icr.compute_icr(cup, data.CUP_GRASP)
+    for pol in ("auto", "geometry"):
+        j = tmp_path / f"{pol}.json"
+        with pytest.warns(icr.mesh.MeshWarning) if pol == "auto" else _nothing():
+            rc, out, err = run_main(["compute", p, "--grasp", *data.CUP_GRASP, "--normals", pol, "--json", j], capsys)
+        assert rc == 0, err
+        payload = json.loads(j.read_text())
+        assert payload["conditions"]["normals"] == pol
+        if pol == "auto":
+            assert payload["regions"] == [r.tolist() for r in want.regions]
+
+
+def _nothing():
+    import contextlib
+    return contextlib.nullcontext()
