@@ -17,6 +17,7 @@ from .gws import GraspWrenchSpace, grasp_wrench_space
 from .icr import compute_icr
 from .mesh import GraspObject, from_arrays, from_trimesh, load_object
 from .planar import ellipse, planar_object
+from .refine import refine
 from .result import ICRResult, Status
 from .task import minkowski_tws, ows_tws
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS
@@ -26,7 +27,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "enable_compilation_cache",
-    "load_object", "from_trimesh", "from_arrays", "GraspObject",
+    "load_object", "from_trimesh", "from_arrays", "GraspObject", "refine",
     "Frictionless", "Frictional", "SoftFinger", "primitive_wrenches",
     "SphereTWS", "InsphereTWS", "DiscreteTWS", "ows_tws", "minkowski_tws",
     "planar_object", "ellipse",

@@ -122,3 +122,44 @@ def test_snap_grid_nearest_and_ties():
         analysis.snap_to_vertex(obj, [1.0, 2.0])
     with pytest.raises(ValueError):
         analysis.snap_to_vertex(obj, [1.0, 2.0, 0.0], frame="world")
+
+
+# ----------------------------------------------------------------------------- areas and radii
+
+def test_vertex_areas_are_a_third_of_each_face():
+    obj = grid(3, 3, spacing=(2.0, 1.0))             # 8 triangles of area 1
+    a = analysis.vertex_areas(obj)
+    # corner 0 is on 2 faces, corner 2 on 1, the centre on 6
+    assert a[0] == pytest.approx(2 / 3) and a[2] == pytest.approx(1 / 3) and a[4] == pytest.approx(2.0)
+    assert a.sum() == pytest.approx(8.0)
+    m = np.zeros((2, 3, 9), bool)
+    m[0, 0, [0, 4]] = True
+    m[1, 2, :] = True
+    np.testing.assert_allclose(analysis.region_areas(obj, m), [[2 / 3 + 2.0, 0, 0], [0, 0, 8.0]])
+
+
+def test_region_radii_along_the_edges():
+    obj = grid(5, 5)                                 # unit spacing, diagonals (a, a + nx + 1)
+    inner = np.zeros(25, bool)
+    inner[[6, 7, 8, 11, 12, 13, 16, 17, 18]] = True  # the 3 x 3 block around the centre 12
+    masks = np.stack([inner, np.eye(25, dtype=bool)[12], np.ones(25, bool), np.zeros(25, bool)])
+    r = analysis.region_radii(obj, masks, [12, 12, 12, 12])
+    # from 12 the nearest outside vertices are 2 steps away (axis paths of length 2, or one
+    # axis edge plus a diagonal: 1 + sqrt 2 > 2); a lone seed: its shortest edge (1); the whole
+    # body: inf; an empty region: nan
+    assert r[0] == pytest.approx(2.0) and r[1] == pytest.approx(1.0) and r[2] == np.inf and np.isnan(r[3])
+    # shapes: (..., N)
+    assert analysis.region_radii(obj, masks.reshape(2, 2, 25), [[12, 12], [12, 12]]).shape == (2, 2)
+
+
+def test_results_carry_areas_and_radii(tmp_path):
+    obj = data.cup()
+    res = icr.compute_icr(obj, data.CUP_GRASP)
+    np.testing.assert_allclose(res.areas, analysis.region_areas(obj, res.masks))
+    np.testing.assert_allclose(res.radii, analysis.region_radii(obj, res.masks, res.grasp))
+    b = icr.compute_icr_batch(obj, [data.CUP_GRASP, data.CUP_GRASP[::-1]])
+    np.testing.assert_allclose(b.areas[0], res.areas)
+    np.testing.assert_allclose(b.radii[1], res.radii[::-1])
+    j = res.to_json()
+    assert j["areas"] == pytest.approx(list(res.areas)) and j["radii"] == pytest.approx(list(res.radii))
+    assert ((res.radii > 0) & (res.radii < 0.05)).all() and ((res.areas > 0) & (res.areas < 1e-3)).all()

@@ -370,3 +370,31 @@ def test_bad_files_are_named(tmp_path, name, content, needle):
     with pytest.raises(icr.InvalidMeshError, match=needle) as e:
         icr.load_object(p)
     assert name in str(e.value)
+
+
+# ----------------------------------------------------------------------------- refine
+
+def test_refine_bounds_edges_and_keeps_ids():
+    box = trimesh.creation.box(extents=(0.2, 0.1, 0.15))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        obj = icr.from_trimesh(box, center="mass")
+    r = icr.refine(obj, 0.02)
+    e = r.points[r.faces]
+    assert np.linalg.norm(e - np.roll(e, 1, axis=1), axis=2).max() <= 0.02
+    np.testing.assert_array_equal(r.points[:obj.num_points], obj.points)
+    np.testing.assert_array_equal(r.normals[:obj.num_points], obj.normals)
+    assert r.lam == obj.lam and r.origin_kind == "mass" and np.array_equal(r.origin, obj.origin)
+    m = trimesh.Trimesh(r.points, r.faces, process=False)
+    assert m.is_watertight and m.area == pytest.approx(box.area) and r.num_bodies == 1
+    assert (r.file_ids[obj.num_points:] == -1).all()
+    # a new vertex inside a flat face has that face's inward normal
+    inner = np.flatnonzero(np.isclose(np.abs(r.points[:, 2] - r.points[:, 2].mean()), 0.075)
+                           & (np.abs(r.points[:, 0]) < 0.09) & (np.abs(r.points[:, 1]) < 0.04))
+    inner = inner[inner >= obj.num_points]
+    assert inner.size and np.allclose(np.abs(r.normals[inner, 2]), 1.0)
+    assert (r.normals[inner, 2] * r.points[inner, 2] < 0).all()
+    res = icr.compute_icr(r, icr.random_grasps(r, CONTACT, n_fingers=4, count=1, seed=0)[0], contact=CONTACT)
+    assert res.ok and res.sizes.sum() > 8
+    with pytest.raises(icr.InvalidOptionError):
+        icr.refine(obj, -1.0)
