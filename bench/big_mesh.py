@@ -14,8 +14,14 @@ Each size runs in its own subprocess, so its peak resident memory
 every stage (mesh, object, wrench table, first compute_icr, ...) to show where memory goes.
 Sizes up to 200k vertices also run explore="all" (the dense pass over every vertex).
 
+Loading a file: the refined mesh is also written as a binary STL (a triangle soup: every face
+has its own three corners) and read back with ``icr.load_object``, which welds the soup into the
+surface (stage "stl_load"; the vertex count and the faces must come back).  ``--stl-only`` runs
+just that.
+
 Run:  python bench/big_mesh.py              (100k and 1M vertices; a few minutes on 2 cores)
       python bench/big_mesh.py --sizes 100000
+      python bench/big_mesh.py --sizes 1000000 --stl-only
 Writes bench/results/big_mesh.json (or --out FILE).
 """
 from __future__ import annotations
@@ -74,7 +80,28 @@ def refined_cup(target: int):
     return trimesh.Trimesh(v, f, process=False)
 
 
-def worker(target: int, batch_count: int) -> dict:
+def stl_load(mesh, stage) -> dict:
+    """Write ``mesh`` as a binary STL and time icr.load_object on it (welding the soup)."""
+    import tempfile
+    import warnings
+
+    import icr_jax as icr
+
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "big.stl")
+        mesh.export(path)
+        size = os.path.getsize(path)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", icr.mesh.MeshWarning)
+            obj = icr.load_object(path, center="mass")
+        stage("stl_load", t0, file_mib=round(size / 2 ** 20, 1), corners=3 * len(mesh.faces),
+              vertices=obj.num_points, faces=int(len(obj.faces)), bodies=obj.num_bodies)
+        ok = obj.num_points == len(mesh.vertices) and len(obj.faces) == len(mesh.faces)
+    return {"stl_load_s": round(time.perf_counter() - t0, 3), "stl_vertices_match": ok}
+
+
+def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
     sys.path.insert(0, REPO)
     import numpy as np
 
@@ -89,6 +116,11 @@ def worker(target: int, batch_count: int) -> dict:
     if mesh.volume < 0:  # cup.obj is wound inwards: re-wind so that negated trimesh normals point in
         mesh.invert()
     stage("mesh", t0, vertices=len(mesh.vertices), faces=len(mesh.faces))
+    rec.update(stl_load(mesh, stage))
+    if stl_only:
+        rec["num_vertices"], rec["num_faces"] = len(mesh.vertices), len(mesh.faces)
+        rec["peak_rss_gib"] = round(peak_gib(), 3)
+        return rec
 
     import icr_jax as icr
 
@@ -154,16 +186,17 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--batch", type=int, default=4, help="grasps in the compute_icr_batch call (default 4)")
     ap.add_argument("--out", default=os.path.join(REPO, "bench", "results", "big_mesh.json"))
+    ap.add_argument("--stl-only", action="store_true", help="only time loading the mesh from a binary STL")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
-        print("RESULT " + json.dumps(worker(a.worker, a.batch)), flush=True)
+        print("RESULT " + json.dumps(worker(a.worker, a.batch, a.stl_only)), flush=True)
         return 0
     runs = []
     for n in a.sizes:
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", str(n), "--batch", str(a.batch)],
-                           capture_output=True, text=True, cwd=REPO)
+        p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", str(n), "--batch", str(a.batch)]
+                           + (["--stl-only"] if a.stl_only else []), capture_output=True, text=True, cwd=REPO)
         wall = time.perf_counter() - t0
         line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
         if p.returncode != 0 or not line:
@@ -174,6 +207,12 @@ def main(argv=None) -> int:
         rec["process_wall_s"] = round(wall, 2)
         runs.append(rec)
         st = rec["stages"]
+        sl = st["stl_load"]
+        print(f"{rec['num_vertices']:>9} vertices: binary STL ({sl['file_mib']} MiB, {sl['corners']} corners) loaded "
+              f"and welded in {sl['seconds']:.1f} s into {sl['vertices']} vertices, {sl['faces']} faces "
+              f"(match: {rec['stl_vertices_match']})")
+        if a.stl_only:
+            continue
         print(f"{rec['num_vertices']:>9} vertices, {rec['num_faces']:>9} faces: peak RSS {rec['peak_rss_gib']:.2f} GiB "
               f"(limit {LIMIT_GIB:g}); mesh {st['mesh']['seconds']:.1f} s, object {st['object']['seconds']:.1f} s, "
               f"wrenches {st['wrench_table']['seconds']:.1f} s; compute_icr {rec['compute_icr_s']:.2f} s "
@@ -195,7 +234,7 @@ def main(argv=None) -> int:
         json.dump(payload, fh, indent=1)
         fh.write("\n")
     print(f"wrote {a.out}")
-    return 0 if all("error" not in r and r["under_limit"] for r in runs) else 1
+    return 0 if all("error" not in r and r.get("under_limit", True) and r["stl_vertices_match"] for r in runs) else 1
 
 
 if __name__ == "__main__":

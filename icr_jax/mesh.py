@@ -293,7 +293,8 @@ def _origin(points_file, origin, faces):
     return o, "custom", ""
 
 
-def _build(points_file, normals, faces, center, name, file_map=None, file_ids=None, info=None) -> GraspObject:
+def _build(points_file, normals, faces, center, name, file_map=None, file_ids=None, info=None,
+           graph=None) -> GraspObject:
     """The object from validated-here arrays, ids kept as given (the strict path of from_arrays)."""
     points_file = _as_array(points_file, "points", "f", name)
     normals = None if normals is None else _as_array(normals, "normals", "f", name)
@@ -314,8 +315,9 @@ def _build(points_file, normals, faces, center, name, file_map=None, file_ids=No
     if not (math.isfinite(lam) and np.all(np.isfinite(points))):
         raise InvalidMeshError(f"coordinates too large: max |p - origin| = {lam!r} overflows float64"
                                f"{' in ' + name if name else ''}")
-    indptr, indices = edge_graph(faces, points.shape[0])
-    nb, body = nmod.bodies(indptr, indices)
+    indptr, indices, nb, body = graph if graph is not None else (*edge_graph(faces, points.shape[0]), None, None)
+    if body is None:
+        nb, body = nmod.bodies(indptr, indices)
     info["num_bodies"] = nb
     info["center"] = kind
     obj = GraspObject(points=points, normals=normals, faces=faces, indptr=indptr, indices=indices,
@@ -351,11 +353,17 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
         raise InvalidMeshError(f"faces must have shape (F, 3), got {faces.shape}" + (f" in {name}" if name else ""))
     _validate(points, None, faces, name, stop_at_normals=True)
     V = len(points)
-    w = welding.weld(points, faces)
     where = f" in {name}" if name else ""
-    if not len(w.faces):
-        raise InvalidMeshError(f"no face is left after removing degenerate and repeated faces{where}")
-    changes = _weld_report(w, V)
+    if policy == "file":   # strict: the vertex list as it is (icrcpp's ids), refused where unusable
+        w = welding.unwelded(points, faces)
+        dup = welding.coincident(points)
+        changes = [f"{dup} vertices share their position with another; normals='file' keeps them apart "
+                   f"(normals='auto' welds them)"] if dup else []
+    else:
+        w = welding.weld(points, faces)
+        if not len(w.faces):
+            raise InvalidMeshError(f"no face is left after removing degenerate and repeated faces{where}")
+        changes = _weld_report(w, V)
     indptr, indices = edge_graph(w.faces, len(w.points))
     nb, body = nmod.bodies(indptr, indices)
     if inward_normals is not None:
@@ -385,7 +393,8 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
         warnings.warn(f"{name or 'mesh'}: " + "; ".join(changes), MeshWarning, stacklevel=3)
     fmap = w.file_map if w.changed else None
     fids = w.file_ids if w.changed else None
-    obj = _build(w.points, n, w.faces, center, name, file_map=fmap, file_ids=fids, info=info)
+    obj = _build(w.points, n, w.faces, center, name, file_map=fmap, file_ids=fids, info=info,
+                 graph=(indptr, indices, nb, body))
     return obj
 
 
@@ -406,8 +415,10 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
       (their sum against the geometric inward normals is negative) is turned inwards.
       Otherwise (corners disagree, some missing, lengths off, none in the file): the
       angle-weighted normals of the welded surface, oriented inwards per body.
-    - ``"file"``: the strict reference behaviour: one normal per vertex, unit to 1e-6, used as
-      given, never flipped (a file without normals gets the geometric ones).
+    - ``"file"``: the strict reference behaviour (icrcpp's ids and normals): nothing welded or
+      dropped (unreferenced vertices are an error; coincident ones are kept apart, with a
+      warning), one normal per vertex, unit to 1e-6, used as given, never flipped (a file
+      without normals gets the geometric ones).
     - ``"geometry"``: always the angle-weighted inward normals.
 
     Every change (welded, dropped, renormalised, flipped, recomputed, centre fallback) is

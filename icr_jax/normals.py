@@ -14,8 +14,8 @@ Orientation, per body (a connected component of the welded surface):
   64 of the body's faces, each face's own contribution left out: about +1/2 where the winding
   faces outwards, -1/2 where it faces inwards, near 0 for a surface that encloses nothing.  The area-weighted mean decides when
   its magnitude exceeds ``OPEN_MIN`` (0.05); otherwise the body's orientation cannot be told
-  and the winding is taken as outward (the convention of OBJ, STL, PLY and glTF writers), and
-  that is reported.
+  and the winding is taken as outward (the convention of OBJ, STL, PLY and glTF writers) for
+  geometric normals, while file normals are kept as the file gives them; either is reported.
 """
 from __future__ import annotations
 
@@ -88,13 +88,15 @@ def _closed(faces: np.ndarray) -> bool:
 
 def _solid_angle_sum(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """(K, F) solid angles of triangles tri (F, 3, 3) seen from points q (K, 3) (Van Oosterom-Strackee)."""
-    a = tri[None, :, 0] - q[:, None]
-    b = tri[None, :, 1] - q[:, None]
-    c = tri[None, :, 2] - q[:, None]
-    la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-    det = np.einsum("kfi,kfi->kf", a, np.cross(b, c))
-    den = (la * lb * lc + np.einsum("kfi,kfi->kf", a, b) * lc + np.einsum("kfi,kfi->kf", b, c) * la
-           + np.einsum("kfi,kfi->kf", c, a) * lb)
+    ax, ay, az = (tri[None, :, 0, i] - q[:, i, None] for i in range(3))
+    bx, by, bz = (tri[None, :, 1, i] - q[:, i, None] for i in range(3))
+    cx, cy, cz = (tri[None, :, 2, i] - q[:, i, None] for i in range(3))
+    la = np.sqrt(ax * ax + ay * ay + az * az)
+    lb = np.sqrt(bx * bx + by * by + bz * bz)
+    lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+    det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+    den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+           + (cx * ax + cy * ay + cz * az) * lb)
     return 2.0 * np.arctan2(det, den)
 
 
@@ -107,35 +109,24 @@ class Orientation(NamedTuple):
     measure: float   # signed volume (closed) or mean winding number (open)
 
 
-def _winding(p: np.ndarray, faces: np.ndarray, sample: np.ndarray, others: np.ndarray) -> float:
-    """Area-weighted mean generalized winding number of ``others`` faces (F', 3) at the centroids
-    of the faces ``sample`` (indices into ``faces``), each sample's own face left out."""
-    tri = p[faces]
-    area = face_areas(p, faces)[sample]
+def _winding(p: np.ndarray, faces: np.ndarray, sample: np.ndarray, others: np.ndarray, own: np.ndarray) -> float:
+    """Area-weighted mean generalized winding number of the faces ``others`` (F', 3) at the
+    centroids of ``faces[sample]``; ``own`` (len(sample),): each sample's row in ``others``,
+    whose (principal value) contribution is left out."""
+    tri = p[faces[sample]]
+    area = face_areas(p, faces[sample])
     w = np.zeros(len(sample))
     tri_o = p[others]
-    step = max(1, int(5e5 // max(len(others), 1)))
+    step = max(1, int(1e6 // max(len(others), 1)))
     for i in range(0, len(sample), step):
-        sel = sample[i:i + step]
-        om = _solid_angle_sum(tri[sel].mean(axis=1), tri_o)
-        own = _find_rows(others, faces[sel])
-        hit = own >= 0
-        om[np.flatnonzero(hit), own[hit]] = 0.0     # the face's own (principal value) contribution
+        om = _solid_angle_sum(tri[i:i + step].mean(axis=1), tri_o)
+        om[np.arange(om.shape[0]), own[i:i + step]] = 0.0
         w[i:i + step] = om.sum(axis=1) / (4 * np.pi)
     return float(np.average(w, weights=area)) if area.sum() > 0 else 0.0
 
 
-def _find_rows(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Index in ``table`` of each row of ``rows`` (-1 if absent); rows are small (samples)."""
-    out = np.full(len(rows), -1, np.int64)
-    for i, r in enumerate(rows):
-        hit = np.flatnonzero((table == r).all(axis=1))
-        if hit.size:
-            out[i] = hit[0]
-    return out
-
-
-def orientation(points: np.ndarray, faces: np.ndarray, context: Optional[np.ndarray] = None) -> Orientation:
+def orientation(points: np.ndarray, faces: np.ndarray, context: Optional[np.ndarray] = None,
+                rows: Optional[np.ndarray] = None) -> Orientation:
     """Orientation of one body's faces (see the module docstring).
 
     Args:
@@ -143,6 +134,7 @@ def orientation(points: np.ndarray, faces: np.ndarray, context: Optional[np.ndar
       context: (F, 3) every face of the mesh, wound as it is best known (closed bodies outward);
         an open body's winding number is taken against all of them (an open inner wall is told
         by the outer wall around it).  Default: the body's own faces.
+      rows: (F_b,) the row of each of ``faces`` in ``context`` (required with ``context``).
     """
     c = points.mean(axis=0)
     size = float(np.abs(points - c).max()) or 1.0
@@ -153,9 +145,10 @@ def orientation(points: np.ndarray, faces: np.ndarray, context: Optional[np.ndar
         if vol != 0.0:
             return Orientation(1 if vol > 0 else -1, True, True, vol * size ** 3)
     ctx = faces if context is None else context
-    k = min(_SAMPLES, len(faces), max(8, int(2e7 // len(ctx))))   # bounded work on big meshes
+    rows = np.arange(len(faces)) if context is None else rows
+    k = min(_SAMPLES, len(faces), max(4, int(5e6 // len(ctx))))   # bounded work on big meshes
     pick = np.unique(np.linspace(0, len(faces) - 1, k).round().astype(np.int64))
-    m = _winding(p, faces, pick, ctx)
+    m = _winding(p, faces, pick, ctx, rows[pick])
     if abs(m) > OPEN_MIN:
         return Orientation(1 if m > 0 else -1, False, True, m)
     return Orientation(1, False, False, m)
@@ -165,7 +158,8 @@ def inward_geometry(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbo
     """Inward angle-weighted normals (S, 3) and the Orientation of every body.
 
     Closed bodies are oriented first (signed volume); open ones then by the winding number of
-    the whole mesh, closed bodies turned outwards in it.
+    the whole mesh, closed bodies turned outwards in it (at least 4 samples, at most 5e6 face
+    evaluations beyond that, so a 2M-face open mesh takes seconds).
     """
     n = angle_weighted_normals(points, faces)
     fb = body[faces[:, 0]]
@@ -183,7 +177,7 @@ def inward_geometry(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbo
                 ctx[per[b]] = ctx[per[b]][:, ::-1]
         for b in range(nbodies):
             if orients[b] is None:
-                orients[b] = orientation(points, faces[per[b]], ctx)
+                orients[b] = orientation(points, faces[per[b]], ctx, per[b])
     for b, o in enumerate(orients):
         verts = np.unique(faces[per[b]])
         n[verts] *= -o.sign            # outward winding -> negate to point in
@@ -272,9 +266,9 @@ def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None,
         ref, why, v = _vertex_file_normals(file_normals, corner, vid, S, exact=True)
         return Chosen(None if why else ref, why or "file", [] if not why else [v], [])
     geo, orients = inward_geometry(points, faces, body, nbodies)
-    changes = [f"body {b}: orientation undetermined (open, encloses nothing: mean winding number "
-               f"{o.measure:+.3f}); its faces' winding taken as outward" for b, o in enumerate(orients)
-               if not o.decided]
+    undecided = [f"body {b}: orientation undetermined (open, encloses nothing: mean winding number "
+                 f"{o.measure:+.3f}); " for b, o in enumerate(orients) if not o.decided]
+    changes = [c + "its faces' winding taken as outward" for c in undecided]
     if policy == "geometry" or not has:
         if policy != "geometry":
             changes.insert(0, "the file gives no vertex normals: angle-weighted normals of the surface")
@@ -292,13 +286,15 @@ def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None,
         changes.insert(0, f"file normals not used ({why}, e.g. object vertex {v}): angle-weighted normals "
                           f"of the surface instead")
         return Chosen(geo, "geometry", changes, orients)
+    changes = [c + "the file's normals kept as given" for c in undecided]
     n = ref.copy()
     fix = off > FILE_TOL
     if fix.any():
         n[fix] /= ln[fix, None]
         changes.append(f"{int(fix.sum())} file normals renormalised (lengths within {AUTO_TOL:g} of 1)")
     dots = np.bincount(body, weights=np.einsum("ij,ij->i", n, geo), minlength=nbodies)
-    flip = dots < 0
+    decided = np.array([o.decided for o in orients], bool)
+    flip = (dots < 0) & decided       # where the geometry cannot tell, the file's direction stands
     if flip.any():
         n[flip[body]] *= -1.0
         changes.append(f"file normals pointed outwards on {int(flip.sum())} of {nbodies} bodies "

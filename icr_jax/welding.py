@@ -27,7 +27,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["WELD_TOL", "AREA_TOL", "Welded", "weld"]
+__all__ = ["WELD_TOL", "AREA_TOL", "Welded", "weld", "unwelded", "coincident"]
 
 WELD_TOL = 1e-8    # relative to the bounding-box diagonal
 AREA_TOL = 1e-14   # |cross| relative to diagonal^2
@@ -63,16 +63,36 @@ class Welded(NamedTuple):
                     or self.zero_area_faces or self.duplicate_faces)
 
 
-def _exact_groups(points: np.ndarray) -> np.ndarray:
-    """(V,) group label of every point, equal labels exactly for equal coordinates (-0.0 == 0.0)."""
-    p = points + 0.0   # + 0.0 turns -0.0 into 0.0
-    order = np.lexsort(p.T[::-1])
-    q = p[order]
+def _exact_groups(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Groups of exactly equal coordinates (-0.0 == 0.0): (V,) labels numbered by each group's
+    smallest member, and (G,) that member.
+
+    One sort of a 64-bit hash of the coordinates' bits, then neighbouring rows are compared in
+    full; should two different positions share a hash (never seen), a lexicographic sort of the
+    coordinates decides instead.
+    """
+    p = np.ascontiguousarray(points + 0.0)   # + 0.0 turns -0.0 into 0.0
+    u = p.view(np.uint64)
+    h = u[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+    for k, c in enumerate((0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9)[: p.shape[1] - 1]):
+        h = (h ^ (h >> np.uint64(29))) + u[:, k + 1] * np.uint64(c)
+    order = np.argsort(h, kind="stable")
+    hs, q = h[order], p[order]
+    same_h = hs[1:] == hs[:-1]
+    same_p = (q[1:] == q[:-1]).all(axis=1)
+    if (same_h & ~same_p).any():     # a hash collision: sort by the coordinates themselves
+        order = np.lexsort(p.T[::-1])
+        q = p[order]
+        same_p = (q[1:] == q[:-1]).all(axis=1)
     new = np.ones(len(q), bool)
-    new[1:] = (q[1:] != q[:-1]).any(axis=1)
+    new[1:] = ~same_p
+    lab_sorted = np.cumsum(new) - 1
+    first = order[new]                # stable sorts: the first of a run is its smallest id
+    rank = np.empty(len(first), np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
     lab = np.empty(len(q), np.int64)
-    lab[order] = np.cumsum(new) - 1
-    return lab
+    lab[order] = rank[lab_sorted]
+    return lab, np.sort(first)
 
 
 def _near_groups(points: np.ndarray, tol: float) -> np.ndarray:
@@ -108,15 +128,14 @@ def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded
     used[faces.ravel()] = True
     # exact groups first (cheap, and they hold seams and soups); the tolerance then joins
     # the distinct positions that are merely close
-    ex = _exact_groups(points[used]) if used.any() else np.zeros(0, np.int64)
-    n_ex = int(ex.max()) + 1 if ex.size else 0
-    rep = np.zeros(n_ex, np.int64)
-    rep[ex[::-1]] = np.arange(len(ex))[::-1]           # one member of each exact group
-    near = _near_groups(points[used][rep], tol * diag)
-    lab = near[ex]
     used_ids = np.flatnonzero(used)
-    n_groups = int(lab.max()) + 1 if lab.size else 0
-    obj_of_used, first_used = _first_order(lab, n_groups)
+    ex, rep = _exact_groups(points[used_ids])           # labels follow the groups' first members
+    near = _near_groups(points[used_ids[rep]], tol * diag)
+    if (near == np.arange(len(near))).all():           # nothing merely close: the exact groups stand
+        obj_of_used, first_used, n_groups = ex, rep, len(rep)
+    else:
+        n_groups = int(near.max()) + 1
+        obj_of_used, first_used = _first_order(near[ex], n_groups)
     vmap = np.full(V, -1, np.int64)
     vmap[used_ids] = obj_of_used
     f = vmap[faces]
@@ -126,7 +145,7 @@ def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded
     P = points[file_ids0]
     a, b, c = P[f[:, 0]], P[f[:, 1]], P[f[:, 2]]
     cross = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    zero = keep & ~(cross > AREA_TOL * diag * diag)
+    zero = keep & ~(cross > AREA_TOL * diag * diag)   # (a NaN never occurs: coordinates are finite)
     keep &= ~zero
     idx = np.flatnonzero(keep)
     s = np.ascontiguousarray(np.sort(f[idx], axis=1))
@@ -147,3 +166,18 @@ def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded
     return Welded(points=P[alive], faces=f, face_index=idx, file_map=file_map, file_ids=file_ids0[alive],
                   merged=int(used.sum()) - n_groups, dropped_vertices=int((file_map < 0).sum()),
                   repeated_vertex_faces=n_rep, zero_area_faces=int(zero.sum()), duplicate_faces=n_dup)
+
+
+def unwelded(points: np.ndarray, faces: np.ndarray) -> Welded:
+    """The vertex list as it is (the strict ``normals="file"`` path): identity maps, nothing removed."""
+    V = len(points)
+    ids = np.arange(V, dtype=np.int64)
+    faces = np.asarray(faces, np.int64)
+    return Welded(points, faces, np.arange(len(faces), dtype=np.int64), ids, ids, 0, 0, 0, 0, 0)
+
+
+def coincident(points: np.ndarray) -> int:
+    """How many vertices share their exact position with an earlier one."""
+    if not len(points):
+        return 0
+    return int(len(points) - len(_exact_groups(points)[1]))
