@@ -225,7 +225,8 @@ def main(argv=None) -> int:
         "conditions": {"contact": "Frictional(mu=0.5, edges=8, centre)", "tws": "InsphereTWS(0.75)",
                        "test": "primitive", "explore": "connected", "fingers": 4, "seed": 0,
                        "batch": a.batch, "dtype": "float32 (default)"},
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform(),
+                    "load_average_1min": round(os.getloadavg()[0], 2)},
         "limit_gib": LIMIT_GIB,
         "runs": runs,
     }

@@ -355,6 +355,11 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
     V = len(points)
     where = f" in {name}" if name else ""
     if policy == "file":   # strict: the vertex list as it is (icrcpp's ids), refused where unusable
+        used = np.zeros(V, bool)
+        used[faces.ravel()] = True
+        if not used.all():
+            raise InvalidMeshError(f"vertex {int(np.argmin(used))} is used by no face{where} "
+                                   f"({int((~used).sum())} unreferenced vertices; normals='auto' drops them)")
         w = welding.unwelded(points, faces)
         dup = welding.coincident(points)
         changes = [f"{dup} vertices share their position with another; normals='file' keeps them apart "

@@ -266,6 +266,8 @@ def test_unreferenced_vertices_are_dropped(tmp_path, cup, clean_regions):
         obj.to_object_ids([len(P2)])
     np.testing.assert_array_equal(obj.normals, N)
     assert regions_by_position(obj, data.CUP_GRASP) == clean_regions
+    with pytest.raises(icr.InvalidMeshError, match="vertex 0 is used by no face"):   # strict: file ids or nothing
+        icr.load_object(p, normals="file")
 
 
 def test_zero_area_and_repeated_faces_are_removed(tmp_path, cup, clean_regions):
