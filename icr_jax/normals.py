@@ -271,7 +271,7 @@ def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None,
     changes = [c + "its faces' winding taken as outward" for c in undecided]
     if policy == "geometry" or not has:
         if policy != "geometry":
-            changes.insert(0, "the file gives no vertex normals: angle-weighted normals of the surface")
+            changes.insert(0, "no vertex normals given: angle-weighted normals of the surface")
         return Chosen(geo, "geometry", changes, orients)
     ref, why, v = _vertex_file_normals(file_normals, corner, vid, S, exact=False)
     if not why:
