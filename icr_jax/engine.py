@@ -25,6 +25,7 @@ from typing import Optional
 import jax
 import numpy as np
 
+from .analysis import region_areas, region_radii
 from .contact import ContactModel
 from .errors import CapacityError, InvalidOptionError
 from .icr import (check_grasp, check_options, conditions, default_contact, default_tws, device_tables,
@@ -273,7 +274,7 @@ class Engine:
                   "compile": runner.t_compile, "total": time.perf_counter() - t_start}
         conds = conditions(self.obj, self.contact, tws, test, explore, dtype)
         conds["num_grasps"] = len(g)
-        return _batch_result(preps, g.shape[1], out, conds, timing), preps
+        return _batch_result(self.obj, preps, g.shape[1], out, conds, timing), preps
 
     def _batch_size(self, runner) -> int:
         """Grasps per kernel call: the Method's, bounded so that a call's (grasps x fingers x
@@ -313,11 +314,12 @@ class Engine:
         return preps, out, plan, t_hull
 
 
-def _batch_result(preps, N: int, out, conds: dict, timing: dict) -> BatchResult:
+def _batch_result(obj, preps, N: int, out, conds: dict, timing: dict) -> BatchResult:
     masks, sizes, host, lp = out
     B = len(preps)
+    grasps = np.stack([p.grasp for p in preps]) if B else np.zeros((0, N), np.int64)
     return BatchResult(
-        grasps=np.stack([p.grasp for p in preps]) if B else np.zeros((0, N), np.int64),
+        grasps=grasps,
         status=np.array([int(p.status) for p in preps], np.int8), masks=masks, sizes=sizes,
         insphere_radius=np.array([p.gws.insphere_radius if p.gws is not None else math.nan for p in preps]),
         tws_radius=np.array([p.tws_radius for p in preps], float),
@@ -326,7 +328,8 @@ def _batch_result(preps, N: int, out, conds: dict, timing: dict) -> BatchResult:
                            np.int64).reshape(B, N),
         host_decisions=host, lp_solves=lp,
         qhull_options=tuple(p.gws.qhull_options if p.gws is not None else "" for p in preps),
-        messages=tuple(p.message for p in preps), conditions=conds, timing_s=timing)
+        messages=tuple(p.message for p in preps), conditions=conds, timing_s=timing,
+        areas=region_areas(obj, masks), radii=region_radii(obj, masks, grasps))
 
 
 class EngineCache:

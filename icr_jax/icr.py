@@ -322,7 +322,11 @@ def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
         "test": test,
         "explore": explore,
         "dtype": jnp.dtype(dtype).name,
+        "normals": obj.info.get("normals", "given"),
+        "numbering": "object",
     }
+    if obj.info.get("center_fallback"):
+        d["center_fallback"] = obj.info["center_fallback"]
     if grasp is not None:
         d["grasp"] = [int(x) for x in grasp]
     return d

@@ -65,6 +65,9 @@ class ICRResult:
         compile included on a first call), "host" (host re-decisions), "total".
       message: why the status is not OK.
       gws: the grasp's GraspWrenchSpace, or None where no hull was built.
+      areas: (N,) region surface areas, mesh units^2 (analysis.region_areas; 0 if empty).
+      radii: (N,) shortest edge-path distance from each seed to the nearest vertex outside its
+        region, mesh units (analysis.region_radii; inf if the region covers its body, nan if empty).
     The property ``regions`` gives N sorted int64 arrays of vertex ids (the seed included;
     empty if not OK), computed from ``masks`` once.
     """
@@ -84,6 +87,8 @@ class ICRResult:
     timing_s: dict
     message: str = ""
     gws: Optional[Any] = None
+    areas: Optional[np.ndarray] = None
+    radii: Optional[np.ndarray] = None
 
     @functools.cached_property
     def regions(self) -> tuple:
@@ -120,6 +125,8 @@ class ICRResult:
             "lp_solves": int(self.lp_solves),
             "conditions": self.conditions,
             "timing_s": {k: float(v) for k, v in self.timing_s.items()},
+            "areas": None if self.areas is None else [_num(x) for x in self.areas],
+            "radii": None if self.radii is None else [_num(x) for x in self.radii],
         }
 
 
@@ -144,6 +151,8 @@ class BatchResult:
         all threads), "kernel", "host", "total", and "compile" (kernel time of the calls that
         compiled a new kernel shape, included in "kernel").  The kernels run while the host
         prepares the next grasps, so "hull" + "kernel" + "host" can exceed "total".
+      areas: (B, N) region surface areas, mesh units^2; radii: (B, N) edge-path distance from each
+        seed to the nearest vertex outside its region, mesh units (see icr_jax.analysis).
     """
 
     grasps: np.ndarray
@@ -160,6 +169,8 @@ class BatchResult:
     messages: tuple
     conditions: dict
     timing_s: dict
+    areas: Optional[np.ndarray] = None
+    radii: Optional[np.ndarray] = None
 
     @functools.cached_property
     def regions(self) -> tuple:
@@ -190,7 +201,8 @@ class BatchResult:
             qhull_options=self.qhull_options[i], num_facets=int(self.num_facets[i]),
             num_zones=self.num_zones[i], host_decisions=int(self.host_decisions[i]),
             lp_solves=int(self.lp_solves[i]), conditions=conds, timing_s=dict(self.timing_s),
-            message=self.messages[i])
+            message=self.messages[i], areas=None if self.areas is None else self.areas[i],
+            radii=None if self.radii is None else self.radii[i])
 
 
 def _num(x):
