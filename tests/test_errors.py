@@ -194,19 +194,28 @@ TRI = "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
     ("missing_vertex_vn.obj", TRI + "vn 0 0 1\nf 1//1 2//1 9//1\n", ["[1, 2, 9]", "outside 1..3"]),
     ("zero_index.obj", TRI + "f 0 1 2\n", ["zero_index.obj:4", "index 0", "start at 1"]),
     ("missing_normal.obj", TRI + "vn 0 0 1\nf 1//1 2//5 3//1\n", ["normal outside 1..1"]),
-    ("mixed_normals.obj", TRI + "vn 0 0 1\nf 1//1 2 3//1\n", ["no normal index"]),
     ("two_vertex_face.obj", TRI + "f 1 2\n", ["two_vertex_face.obj:4", "3 vertices, got 2"]),
     ("bad_token.obj", TRI + "f 1 2 x\n", ["bad_token.obj:4", "'x'"]),
     ("nan.obj", "v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", ["vertex 0", "nan"]),
-    ("long_normal.obj", TRI + "vn 0 0 2\nf 1//1 2//1 3//1\n", ["vertex 0", "length 2"]),
-    ("unused.obj", TRI + "v 5 5 5\nvn 0 0 1\nf 1//1 2//1 3//1\n", ["vertex 3", "used by no face"]),
-    ("conflict.obj", TRI + "v 1 1 0\nvn 0 0 1\nvn 0 0 -1\nf 1//1 2//1 3//1\nf 2//2 4//1 3//1\n",
-     ["vertex 1", "several different normals"]),
 ])
 def test_bad_files(tmp_path, name, content, needles):
     p = tmp_path / name
     p.write_bytes(content if isinstance(content, bytes) else content.encode())
     raises(icr.InvalidMeshError, lambda: icr.load_object(p, center=None), *needles)
+
+
+# what only the strict normals="file" path refuses ("auto" repairs these, with a warning; test_meshes.py)
+@pytest.mark.parametrize("name, content, needles", [
+    ("mixed_normals.obj", TRI + "vn 0 0 1\nf 1//1 2 3//1\n", ["no normal index"]),
+    ("long_normal.obj", TRI + "vn 0 0 2\nf 1//1 2//1 3//1\n", ["vertex 0", "length 2"]),
+    ("unused.obj", TRI + "v 5 5 5\nvn 0 0 1\nf 1//1 2//1 3//1\n", ["vertex 3", "used by no face"]),
+    ("conflict.obj", TRI + "v 1 1 0\nvn 0 0 1\nvn 0 0 -1\nf 1//1 2//1 3//1\nf 2//2 4//1 3//1\n",
+     ["vertex 1", "several different normals"]),
+])
+def test_bad_files_strict_normals(tmp_path, name, content, needles):
+    p = tmp_path / name
+    p.write_text(content)
+    raises(icr.InvalidMeshError, lambda: icr.load_object(p, center=None, normals="file"), *needles)
 
 
 def test_paths_that_are_not_files(tmp_path):
