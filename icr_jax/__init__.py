@@ -7,7 +7,7 @@ from . import xla_flags as _xla_flags
 
 _xla_flags.request()  # before anything starts JAX
 
-from .batch import BatchResult, compute_icr_batch, random_grasps
+from .batch import BatchResult, compute_icr_batch
 from .cache import enable_compilation_cache
 from .contact import Frictional, Frictionless, SoftFinger
 from .errors import (CapacityError, HullError, ICRError, InvalidContactError, InvalidGraspError,
@@ -18,6 +18,7 @@ from .icr import compute_icr
 from .mesh import GraspObject, from_arrays, from_trimesh, load_object
 from .planar import ellipse, planar_object
 from .result import ICRResult, Status
+from .sampling import random_grasps
 from .task import minkowski_tws, ows_tws
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS
 from .wrenches import primitive_wrenches

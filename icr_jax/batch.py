@@ -38,6 +38,9 @@ from .wrenches import wrench_table
 from .xla_flags import native_loops
 from .zones import PAD, ZoneTable, host_buffer, zone_table
 
+# random_grasps moved to icr_jax.sampling; importable from here as before
+from .sampling import hull_bytes as _hull_bytes, random_grasps  # noqa: E402,F401
+
 __all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
 
 
@@ -907,110 +910,3 @@ class _Runner:
             ok = np.asarray(_growth.connected_component(jnp.asarray(ok), self.nbd, jnp.asarray(seeds[:b * N])))
         self.t_kernel += time.perf_counter() - t0
         return ok.reshape(b, N, S), {"host_decisions": host, "lp_solves": lp}
-
-
-def _hull_bytes(h) -> int:
-    """Bytes held by a GraspWrenchSpace's arrays."""
-    return int(sum(x.nbytes for x in (h.wrenches, h.A, h.b, h.simplices, h.vertices)))
-
-
-def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fingers: int = 4,
-                  count: int = 1, seed: int = 0, min_radius: float = 1e-10, max_tries: Optional[int] = None,
-                  tws: Optional[TaskWrenchSpace] = None, return_hulls: bool = False, threads: Optional[int] = None,
-                  hull_memory: Optional[int] = None):
-    """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
-
-    Deterministic for a seed (numpy's PCG64).  A candidate is kept when its GWS insphere
-    radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS is contained).  Candidates
-    whose wrenches can cheaply be separated from the origin (gws.separated_from_origin) are
-    certainly not force closure and skip Qhull; that changes the time, not the grasps.
-
-    Args:
-      count: grasps wanted.  max_tries: candidates drawn at most (default 200 * count + 1000).
-      return_hulls: also return the kept grasps' GraspWrenchSpace list, to pass to
-        ``compute_icr_batch(..., hulls=...)`` so the hulls are not computed again.
-      threads: host threads for Qhull (default: the CPUs available, at most 8).
-      hull_memory: with ``return_hulls``, keep hulls only while their arrays total at most this
-        many bytes (draw order); the later entries of the list are None (compute_icr_batch then
-        runs Qhull for those).  A cup hull at L = 8 takes about 0.12 MB.  Default: no limit.
-    Returns:
-      (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
-    Raises:
-      ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
-    """
-    from .gws import grasp_wrench_space, separated_from_origin
-    from .errors import HullError
-    from .tws import epsilon
-
-    contact = default_contact() if contact is None else contact
-    check_options(contact, tws if tws is not None else default_tws(), "primitive", "connected", "auto", obj)
-    if not isinstance(obj, GraspObject):
-        check_grasp(obj, ())  # raises InvalidMeshError naming the type
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InvalidOptionError(f"seed must be an integer >= 0, got {seed!r}")
-    S = obj.num_points
-    if not (isinstance(n_fingers, (int, np.integer)) and 1 <= n_fingers <= S):
-        raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")
-    if not (isinstance(count, (int, np.integer)) and count >= 0):
-        raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
-    threads = _threads(threads)
-    if hull_memory is not None and (isinstance(hull_memory, bool) or not isinstance(hull_memory, (int, np.integer))
-                                    or hull_memory < 0):
-        raise InvalidOptionError(f"hull_memory must be an integer >= 0 (bytes) or None, got {hull_memory!r}")
-    budget = np.inf if hull_memory is None else int(hull_memory)
-    W64 = wrench_table(obj, contact)
-    K = W64.shape[2]
-    rng = np.random.default_rng(seed)
-    max_tries = max_tries if max_tries is not None else 200 * count + 1000
-    out, hulls, tries = [], [], 0
-    kept = hulled = 0
-    # a separated candidate has every b <= 0, so it could only be kept with min_radius < 0
-    prefilter = min_radius >= 0
-
-    def hull(c):
-        try:
-            gws = grasp_wrench_space(W64[c])
-        except HullError:
-            return None
-        if not gws.insphere_radius > min_radius:
-            return None
-        if tws is not None and not bool(np.all(epsilon(tws, gws.A, gws.b) <= gws.b)):
-            return None
-        return gws
-
-    with _POOLS.lease("qhull", threads) as pool:   # the batches' Qhull pool, kept between calls
-        while len(out) < count:
-            n_draw = min(max(64, 4 * (count - len(out))), max_tries - tries)
-            if n_draw <= 0:
-                raise ICRError(f"found only {len(out)} of {count} force-closure grasps with {n_fingers} fingers "
-                               f"in {tries} random tries (min_radius {min_radius}); the contact model may be too "
-                               f"weak for this object (try more fingers or more friction)")
-            cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
-            tries += n_draw
-            todo = np.ones(n_draw, bool)
-            if prefilter:
-                todo = ~separated_from_origin(W64[cands].reshape(n_draw, -1, K))
-            # Qhull the candidates in draw order, a chunk at a time, and stop once enough are kept:
-            # a batch draws several times what it needs (the grasps kept are the first force-
-            # closure ones in draw order, exactly as if every candidate were tested), so hulls
-            # of candidates after the last one kept would be wasted (measured: 40-60% of them)
-            idx = np.flatnonzero(todo)
-            pos = 0
-            while pos < idx.size and len(out) < count:
-                rate = (kept + 1) / (hulled + 1)          # running acceptance of Qhull'd candidates
-                k = int(min(idx.size - pos, max(4 * threads, np.ceil((count - len(out)) / rate))))
-                chunk = idx[pos:pos + k]
-                pos += k
-                for j, h in zip(chunk, pool.map(hull, cands[chunk], chunksize=max(1, k // (4 * threads)))):
-                    hulled += 1
-                    if h is not None:
-                        kept += 1
-                        if len(out) < count:
-                            out.append(cands[j])
-                            size = _hull_bytes(h)
-                            hulls.append(h if size <= budget else None)
-                            # later hulls are dropped too once one did not fit: the kept ones
-                            # stay a prefix of the grasps
-                            budget = budget - size if size <= budget else -1
-    grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
-    return (grasps, hulls) if return_hulls else grasps

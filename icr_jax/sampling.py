@@ -1,0 +1,168 @@
+"""Random force-closure grasps: the sampling stage in front of the batch layer.
+
+Candidates are drawn uniformly (distinct vertex ids), screened by a certified, batched test
+that proves most non-force-closure candidates so without Qhull (:func:`gws.separated_from_origin`:
+a direction d with d . w > 0 for every wrench w of the candidate), and only the rest go to
+Qhull, in a thread pool (scipy's Qhull releases the GIL).  The hulls of the kept grasps can be
+returned so that the regions do not compute them again.
+
+The thread pool is the caller's (``pool=``, e.g. one kept per sweep worker) or one made for
+the call; nothing is kept between calls here.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import Executor, ThreadPoolExecutor
+from contextlib import nullcontext
+from typing import Optional, Union
+
+import numpy as np
+
+from .contact import ContactModel
+from .errors import HullError, ICRError, InvalidGraspError, InvalidOptionError
+from .gws import grasp_wrench_space, separated_from_origin
+from .icr import check_grasp, check_options, default_contact, default_tws
+from .mesh import GraspObject
+from .tws import TaskWrenchSpace, epsilon
+from .wrenches import wrench_table
+
+__all__ = ["random_grasps", "hull_bytes", "thread_count"]
+
+
+def hull_bytes(h) -> int:
+    """Bytes held by a GraspWrenchSpace's arrays."""
+    return int(sum(x.nbytes for x in (h.wrenches, h.A, h.b, h.simplices, h.vertices)))
+
+
+def thread_count(threads=None) -> int:
+    """The host thread count asked for (validated), or the CPUs this process may use, at most 8."""
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                or threads < 1):
+        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
+    if threads:
+        return int(threads)
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        cpus = os.cpu_count() or 1
+    return min(8, cpus)
+
+
+def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory):
+    check_options(contact, tws if tws is not None else default_tws(), "primitive", "connected", "auto", obj)
+    if not isinstance(obj, GraspObject):
+        check_grasp(obj, ())  # raises InvalidMeshError naming the type
+    if not isinstance(seed, np.random.SeedSequence) and (
+            isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise InvalidOptionError(f"seed must be an integer >= 0 or a numpy.random.SeedSequence, got {seed!r}")
+    S = obj.num_points
+    if not (isinstance(n_fingers, (int, np.integer)) and 1 <= n_fingers <= S):
+        raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")
+    if not (isinstance(count, (int, np.integer)) and count >= 0):
+        raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
+    if hull_memory is not None and (isinstance(hull_memory, bool) or not isinstance(hull_memory, (int, np.integer))
+                                    or hull_memory < 0):
+        raise InvalidOptionError(f"hull_memory must be an integer >= 0 (bytes) or None, got {hull_memory!r}")
+
+
+def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fingers: int = 4,
+                  count: int = 1, seed: Union[int, np.random.SeedSequence] = 0, min_radius: float = 1e-10,
+                  max_tries: Optional[int] = None, tws: Optional[TaskWrenchSpace] = None,
+                  return_hulls: bool = False, threads: Optional[int] = None, hull_memory: Optional[int] = None,
+                  screen: bool = True, pool: Optional[Executor] = None):
+    """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
+
+    Deterministic for a seed (numpy's PCG64 from ``numpy.random.default_rng(seed)``).  A candidate
+    is kept when its GWS insphere radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS
+    is contained).  The kept grasps are the first such candidates in draw order.
+
+    Args:
+      count: grasps wanted.  max_tries: candidates drawn at most (default 200 * count + 1000).
+      seed: an integer >= 0 or a ``numpy.random.SeedSequence`` (e.g. one chunk's of a sweep).
+      return_hulls: also return the kept grasps' GraspWrenchSpace list, to pass to
+        ``compute_icr_batch(..., hulls=...)`` so the hulls are not computed again.
+      threads: host threads for Qhull (default: the CPUs available, at most 8).
+      hull_memory: with ``return_hulls``, keep hulls only while their arrays total at most this
+        many bytes (draw order); the later entries of the list are None (compute_icr_batch then
+        runs Qhull for those).  A cup hull at L = 8 takes about 0.12 MB.  Default: no limit.
+      screen: first reject the candidates that ``gws.separated_from_origin`` proves not force
+        closure (batched, certified), so Qhull runs only on the rest.  It changes the time, never
+        the grasps (a separated candidate has every facet offset b <= 0, so no min_radius >= 0
+        could keep it); off, Qhull decides every candidate.
+      pool: a ``concurrent.futures.Executor`` to run Qhull in (default: a pool of ``threads``
+        threads made for this call).
+    Returns:
+      (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
+    Raises:
+      ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
+    """
+    contact = default_contact() if contact is None else contact
+    _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory)
+    threads = thread_count(threads)
+    budget = np.inf if hull_memory is None else int(hull_memory)
+    W64 = wrench_table(obj, contact)
+    rng = np.random.default_rng(seed)
+    max_tries = max_tries if max_tries is not None else 200 * count + 1000
+
+    def hull(c):
+        try:
+            gws = grasp_wrench_space(W64[c])
+        except HullError:
+            return None
+        if not gws.insphere_radius > min_radius:
+            return None
+        if tws is not None and not bool(np.all(epsilon(tws, gws.A, gws.b) <= gws.b)):
+            return None
+        return gws
+
+    if pool is None and threads > 1:
+        ctx = ThreadPoolExecutor(threads, thread_name_prefix="icr_jax-sampling")
+    else:
+        ctx = nullcontext(pool)
+    with ctx as ex:
+        out, hulls = _draw(obj.num_points, W64, rng, n_fingers, count, max_tries, min_radius,
+                           screen and min_radius >= 0, hull, ex, threads, budget)
+    grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
+    return (grasps, hulls) if return_hulls else grasps
+
+
+def _draw(S, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex, threads, budget):
+    """The drawing loop of random_grasps: (kept candidates, their hulls or None past ``budget``)."""
+    K = W64.shape[2]
+    out, hulls, tries = [], [], 0
+    kept = hulled = 0
+    run = ex.map if ex is not None else (lambda f, xs, chunksize=1: map(f, xs))
+    while len(out) < count:
+        n_draw = min(max(64, 4 * (count - len(out))), max_tries - tries)
+        if n_draw <= 0:
+            raise ICRError(f"found only {len(out)} of {count} force-closure grasps with {n_fingers} fingers "
+                           f"in {tries} random tries (min_radius {min_radius}); the contact model may be too "
+                           f"weak for this object (try more fingers or more friction)")
+        cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
+        tries += n_draw
+        todo = np.ones(n_draw, bool)
+        if screen:
+            todo = ~separated_from_origin(W64[cands].reshape(n_draw, -1, K))
+        # Qhull the candidates in draw order, a chunk at a time, and stop once enough are kept:
+        # the grasps kept are the first force-closure ones in draw order, exactly as if every
+        # candidate were tested, and hulls of candidates after the last one kept would be wasted
+        idx = np.flatnonzero(todo)
+        pos = 0
+        while pos < idx.size and len(out) < count:
+            rate = (kept + 1) / (hulled + 1)          # running acceptance of Qhull'd candidates
+            k = int(min(idx.size - pos, max(4 * threads, np.ceil((count - len(out)) / rate))))
+            chunk = idx[pos:pos + k]
+            pos += k
+            for j, h in zip(chunk, run(hull, cands[chunk], chunksize=max(1, k // (4 * threads)))):
+                hulled += 1
+                if h is None:
+                    continue
+                kept += 1
+                if len(out) < count:
+                    out.append(cands[j])
+                    size = hull_bytes(h)
+                    hulls.append(h if size <= budget else None)
+                    # later hulls are dropped too once one did not fit: the kept ones stay a
+                    # prefix of the grasps
+                    budget = budget - size if size <= budget else -1
+    return out, hulls
