@@ -1,19 +1,21 @@
 """The ``icr-jax sweep`` subcommand (registered with :func:`icr_jax.cli.register_command`).
 
-    icr-jax sweep cup --out out/sweep --count 1000 --fingers 4 --seed 0 --chunk-size 50
+    icr-jax sweep cup --mu 0.2 0.5 0.8 --edges 6 8 10 --test primitive lp --count 1000 --out DIR
+    icr-jax sweep cup ... --workers 2                  (a LocalCluster of 2 worker processes)
+    icr-jax sweep cup ... --scheduler tcp://host:8786  (an existing Dask cluster)
 
-Draws random force-closure grasps (deterministic for the seed), computes their regions in
-chunks and writes them incrementally into the --out folder (see :mod:`icr_jax.sweep`).  Run it
+Every option that takes several values spans a grid: every combination is one condition
+(:func:`icr_jax.sweep.grid`); conditions with the same contact model share their grasps.  Run it
 again with the same arguments after an interruption and it resumes where it stopped; with other
 arguments into the same folder it refuses (exit status 1).
 """
 from __future__ import annotations
 
 import argparse
+import sys
 
-from .cli import (HOST_DEVICE_FLAG, _number, _out, add_contact_arguments, add_model_arguments,
-                  add_test_arguments, add_tws_arguments, contact_from_args, enable_x64_if, load_model,
-                  register_command, split_host_cpu, tws_from_args)
+from .cli import (HOST_DEVICE_FLAG, CLIError, _number, _out, add_model_arguments, enable_x64_if, load_model,
+                  register_command, split_host_cpu)
 
 __all__ = []
 
@@ -22,29 +24,93 @@ def _configure(p: argparse.ArgumentParser) -> None:
     add_model_arguments(p)
     g = p.add_argument_group("sweep")
     g.add_argument("--out", required=True, metavar="DIR",
-                   help="output folder: header.json (arguments, conditions, grasps), chunk-NNNNNN.json "
-                        "(results, written atomically one chunk at a time), summary.json; timing-*.json "
-                        "hold the seconds spent and are not part of the result")
+                   help="output folder: header.json (the arguments), chunk-GG-KKKKKK.json (grasps and "
+                        "results of chunk K of contact model G, written atomically), summary.json; "
+                        "timing-*.json hold the seconds spent and are not part of the result")
     g.add_argument("--count", type=_number("int", 1), required=True, metavar="N",
-                   help="number of random force-closure grasps")
+                   help="random force-closure grasps per contact model")
     g.add_argument("--fingers", type=_number("int", 1), default=4, metavar="K",
                    help="fingers per grasp (default: %(default)s)")
     g.add_argument("--seed", type=_number("int", 0), default=0, metavar="S",
-                   help="random seed of the grasps (numpy PCG64; default: %(default)s)")
+                   help="the sweep's seed; chunk k of a contact model draws from a seed derived from (S, "
+                        "contact model, k) (default: %(default)s)")
     g.add_argument("--chunk-size", type=_number("int", 1), default=64, metavar="K", dest="chunk_size",
-                   help="grasps per chunk file; a resumed sweep recomputes at most the unfinished chunk "
-                        "(default: %(default)s)")
+                   help="grasps per chunk file and per task (default: %(default)s)")
     g.add_argument("--batch-size", type=_number("int", 1), default=64, metavar="B", dest="batch_size",
                    help="grasps per kernel call inside a chunk (speed only; default: %(default)s)")
     g.add_argument("--host-devices", type=_number("int", 1), default=None, metavar="N", dest="host_devices",
-                   help="split the CPU into N JAX devices so that the kernels run on N cores (XLA_FLAGS="
-                        f"{HOST_DEVICE_FLAG}=N); speed only, the results do not change. Default: the CPUs "
-                        "this process may use; 1 turns it off. Takes effect in a fresh process (JAX not "
-                        "started yet) whose XLA_FLAGS does not already set a device count")
-    add_contact_arguments(p)
-    add_tws_arguments(p)
-    add_test_arguments(p)
+                   help=f"split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process; speed only. "
+                        "Default: the CPUs this process may use; 1 turns it off")
+    g.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
+                   help="a progress bar on stderr, a line per chunk, or nothing (default: bar on a "
+                        "terminal, else lines)")
+    d = p.add_argument_group("Dask (pip install 'icr-jax[cluster]')")
+    x = d.add_mutually_exclusive_group()
+    x.add_argument("--workers", type=_number("int", 1), default=None, metavar="N",
+                   help="run the chunks on a dask LocalCluster of N single-threaded worker processes")
+    x.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the chunks on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
+    c = p.add_argument_group("conditions (each option with several values spans the grid)")
+    c.add_argument("--contact", nargs="+", choices=("frictional", "frictionless", "soft"), default=["frictional"])
+    c.add_argument("--mu", nargs="+", type=_number("float", 0.0), default=[0.5], metavar="MU",
+                   help="friction coefficients (frictional, soft; default: 0.5)")
+    c.add_argument("--edges", nargs="+", type=_number("int", 3), default=[8], metavar="L",
+                   help="friction cone edges (default: 8)")
+    c.add_argument("--mu-t", type=_number("float", 0.0), default=0.5, metavar="MU_T", dest="mu_t",
+                   help="torsional friction of the soft finger (default: %(default)s)")
+    c.add_argument("--force", type=_number("float", 0.0, lo_open=True), default=1.0, metavar="F",
+                   help="magnitude of every cone column (default: %(default)s)")
+    c.add_argument("--no-centre-wrench", dest="centre_wrench", action="store_false",
+                   help="drop the centre column (0, 0, F) before the L cone edges")
+    c.add_argument("--tws", choices=("insphere", "sphere"), default="insphere",
+                   help="'insphere': SCALE x the grasp's insphere radius; 'sphere': radius RADIUS")
+    c.add_argument("--scale", nargs="+", type=_number("float", 0.0, 1.0), default=[0.75], metavar="SCALE")
+    c.add_argument("--radius", nargs="+", type=_number("float", 0.0), default=[1e-3], metavar="RADIUS")
+    c.add_argument("--test", nargs="+", choices=("primitive", "lp", "roa"), default=["primitive"])
+    c.add_argument("--explore", nargs="+", choices=("connected", "all"), default=["connected"])
+    c.add_argument("--x64", action="store_true", help="run JAX in float64 (the regions are the same)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+
+
+def _unique(values):
+    out = []
+    for v in values:
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def conditions_from_args(args: argparse.Namespace) -> list:
+    """The grid of the command line's lists (contact models: kind x edges x mu)."""
+    from .contact import Frictional, Frictionless, SoftFinger
+    from .sweep import grid
+    from .tws import InsphereTWS, SphereTWS
+
+    contacts = []
+    for kind in _unique(args.contact):
+        if kind == "frictionless":
+            contacts.append(Frictionless(force=args.force))
+            continue
+        for L in _unique(args.edges):
+            for mu in _unique(args.mu):
+                if kind == "soft":
+                    contacts.append(SoftFinger(mu=mu, edges=L, force=args.force, centre_wrench=args.centre_wrench,
+                                               mu_t=args.mu_t))
+                else:
+                    contacts.append(Frictional(mu=mu, edges=L, force=args.force, centre_wrench=args.centre_wrench))
+    tws = ([SphereTWS(radius=r) for r in _unique(args.radius)] if args.tws == "sphere"
+           else [InsphereTWS(scale=s) for s in _unique(args.scale)])
+    return grid(contacts, tws, _unique(args.test), _unique(args.explore))
+
+
+def _client(args):
+    if args.workers is None and args.scheduler is None:
+        return None, None
+    try:
+        from .cluster import local_client, connect
+    except ImportError as exc:
+        raise CLIError(f"--workers and --scheduler need Dask: pip install 'icr-jax[cluster]' ({exc})") from None
+    return (local_client(args.workers) if args.workers is not None else connect(args.scheduler))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -52,31 +118,41 @@ def _run(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
     enable_x64_if(args)
-    contact = contact_from_args(args)
-    tws = tws_from_args(args)
+    conds = conditions_from_args(args)
     obj = load_model(args.model, args.center)
-    say = None if args.quiet else print
-    s = run_sweep(obj, args.out, count=args.count, n_fingers=args.fingers, seed=args.seed, contact=contact,
-                  tws=tws, test=args.test, explore=args.explore, chunk_size=args.chunk_size,
-                  dtype="float64" if args.x64 else None, progress=say, batch_size=args.batch_size)
-    c = s["status_counts"]
-    pts = s["icr_points"]
-    _out(args, f"{s['num_grasps']} grasps in {s['num_chunks']} chunks ({s['computed_chunks']} computed now, "
-               f"{s['skipped_chunks']} already done): " + ", ".join(f"{v} {k}" for k, v in c.items() if v))
-    if s["num_ok"]:
-        _out(args, f"ICR points per grasp: mean {pts['mean']:.1f}, median {pts['median']:.1f}, "
-                   f"min {pts['min']}, max {pts['max']}; total {pts['total']}")
-    import jax
-    _out(args, f"kernels ran on {jax.local_device_count()} {jax.default_backend()} device(s)")
+    mode = args.progress or ("bar" if sys.stderr.isatty() else "lines")
+    say = print if mode == "lines" and not args.quiet else None
+    client, cluster = _client(args)
+    try:
+        s = run_sweep(obj, args.out, conditions=conds, count=args.count, n_fingers=args.fingers, seed=args.seed,
+                      chunk_size=args.chunk_size, dtype="float64" if args.x64 else None, progress=say,
+                      bar=mode == "bar" and not args.quiet, client=client, batch_size=args.batch_size)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    _out(args, f"{s['num_grasps']} results ({len(conds)} conditions) in {s['num_chunks']} chunks "
+               f"({s['computed_chunks']} computed now, {s['skipped_chunks']} already done)")
+    for c in s["conditions"]:
+        d = c["condition"]
+        pts = c["icr_points"]
+        name = f"{d['contact']['kind']} " + " ".join(f"{k} {v}" for k, v in sorted(d["contact"].items())
+                                                     if k in ("mu", "edges")) + f", {d['test']}, {d['explore']}"
+        counts = ", ".join(f"{v} {k}" for k, v in c["status_counts"].items() if v)
+        mean = f"; ICR points mean {pts['mean']:.2f}" if c["num_ok"] else ""
+        _out(args, f"  {name}: {counts}{mean}")
     _out(args, f"wrote {args.out}")
     return 0
 
 
 register_command(
-    "sweep", "regions of many random grasps, written incrementally and resumable", _configure, _run,
-    description="Draw COUNT random force-closure grasps of FINGERS fingers (deterministic for --seed), "
-                "compute their independent contact regions in chunks of --chunk-size grasps and write "
-                "each chunk atomically into --out. Killed midway and started again with the same "
-                "arguments, a sweep resumes and ends with exactly the files of an uninterrupted run; "
-                "other arguments into the same folder are refused. Example: icr-jax sweep cup --out "
-                "out/sweep --count 200 --seed 0 --chunk-size 50")
+    "sweep", "regions of many random grasps over a grid of conditions, written incrementally and resumable",
+    _configure, _run,
+    description="For every combination of the listed conditions, compute the independent contact regions "
+                "of COUNT random force-closure grasps of FINGERS fingers (the same grasps for conditions "
+                "with the same contact model), in chunks of --chunk-size grasps each written atomically "
+                "into --out. Killed midway and started again with the same arguments, a sweep resumes and "
+                "ends with exactly the files of an uninterrupted run, in one process or on Dask workers "
+                "(--workers, --scheduler). Example: icr-jax sweep cup --mu 0.2 0.5 0.8 --edges 6 8 10 "
+                "--test primitive lp --count 1000 --out out/table1")
