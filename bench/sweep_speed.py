@@ -1,22 +1,22 @@
-"""Speed of ``icr-jax sweep`` with and without its two speed features, on the same grasps.
+"""Throughput of ``icr-jax sweep`` in one process and on a Dask LocalCluster of 1 and 2 workers.
 
-The sweep (icr_jax.sweep, the ``icr-jax sweep`` command) draws random force-closure grasps and
-computes them in chunks.  Two things make it faster without changing a byte of its result files:
+The same grid (the cup, mu 0.5 and 0.8 at L = 6, primitive and LP tests: 2 contact models x 2
+tests) runs as its own ``icr-jax sweep`` process per configuration, interleaved over the
+repeats, after one untimed one-process run that fills the persistent compilation cache:
 
-* ``reuse``: the hulls Qhull made while drawing go to the chunks' batches (``HULL_MEMORY``), so
-  Qhull runs once per kept grasp instead of twice;
-* ``devices``: ``--host-devices N`` splits the CPU into one XLA device per core before JAX starts,
-  so the kernels run on every core.
+* ``one process``: no Dask (the chunks run one after another in the driver);
+* ``workers 1``, ``workers 2``: ``--workers N``, a LocalCluster of N single-threaded worker
+  processes started by the command (its start is in the process wall time, not in the sweep's).
 
-Each configuration runs as its own ``icr-jax sweep`` process (the device split can only be set
-before JAX starts), interleaved over the repeats, after one untimed run that fills the
-persistent compilation cache (so no configuration pays the compiles the others load).  Figures
-per run: the chunk loop (``timing-summary.json``), the grasp drawing (``timing-draw.json``) and
-the process wall time; medians over the repeats.  The result files of every run are compared
-byte for byte with the first run's.
+Figures per run: the sweep's own seconds (``timing-summary.json``: from the header to the last
+chunk file, the workers' kernel compiles included), the process wall time, and grasps/s =
+grasps drawn (count x contact models; each is computed under both tests) / sweep seconds.  The
+result files of every run are compared byte for byte with the first run's.  Then the
+scheduler's overhead per task: the round trip of trivial tasks on a LocalCluster of 1 and of 2
+workers (submit to result, per task, over ``--tasks`` tasks in flight at once).
 
-Run:  python bench/sweep_speed.py            (2048 cup grasps, LP test, 3 repeats: about 4 min)
-      python bench/sweep_speed.py --count 512 --repeats 1 --test primitive
+Run:  python bench/sweep_speed.py                   (512 grasps per contact model, 1 repeat)
+      python bench/sweep_speed.py --count 128 --chunk-size 32 --repeats 2
 Writes bench/results/sweep_speed.json (or --out DIR).
 """
 from __future__ import annotations
@@ -37,15 +37,13 @@ sys.path.insert(0, HERE)
 
 from provenance import library_state, machine_info  # noqa: E402
 
-# (name, HULL_MEMORY override or None for the default, --host-devices)
-CONFIGS = [("neither (hulls twice, 1 device)", 0, 1),
-           ("reuse hulls, 1 device", None, 1),
-           ("reuse hulls, 1 device per CPU (the default)", None, len(os.sched_getaffinity(0)))]
+GRID = ["--mu", "0.5", "0.8", "--edges", "6", "--test", "primitive", "lp"]
+CONTACT_MODELS = 2
+CONFIGS = [("one process", []), ("workers 1", ["--workers", "1"]), ("workers 2", ["--workers", "2"])]
 
-RUNNER = ("import sys, icr_jax.sweep as s\n"
-          "if sys.argv[1] != 'default': s.HULL_MEMORY = int(sys.argv[1])\n"
-          "from icr_jax.cli import main\n"
-          "sys.exit(main(sys.argv[2:]))\n")
+
+def env():
+    return dict(os.environ, PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 def result_files(folder: str) -> dict:
@@ -53,78 +51,90 @@ def result_files(folder: str) -> dict:
             if not n.startswith("timing-")}
 
 
-def run_one(out: str, hull_memory, devices: int, args) -> dict:
-    cmd = [sys.executable, "-c", RUNNER, "default" if hull_memory is None else str(hull_memory),
-           "sweep", "cup", "--out", out, "--count", str(args.count), "--seed", str(args.seed),
-           "--chunk-size", str(args.chunk_size), "--test", args.test, "--host-devices", str(devices), "-q"]
-    env = dict(os.environ, PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    env.pop("XLA_FLAGS", None)   # the device split is the variable here
+def run_one(out: str, extra, args) -> dict:
+    cmd = [sys.executable, "-m", "icr_jax", "sweep", "cup", *GRID, "--out", out, "--count", str(args.count),
+           "--seed", str(args.seed), "--chunk-size", str(args.chunk_size), "-q", *extra]
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+    r = subprocess.run(cmd, cwd=REPO, env=env(), capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    if r.returncode != 0:
-        raise SystemExit(f"sweep failed ({r.returncode}): {r.stderr[-2000:]}")
-    chunks = json.load(open(os.path.join(out, "timing-summary.json")))["seconds"]
-    draw = json.load(open(os.path.join(out, "timing-draw.json")))["random_grasps"]
-    return {"wall_s": wall, "chunks_s": chunks, "draw_s": draw}
+    if r.returncode:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stderr}")
+    with open(os.path.join(out, "timing-summary.json")) as fh:
+        t = json.load(fh)
+    grasps = args.count * CONTACT_MODELS
+    return {"sweep_s": t["seconds"], "process_wall_s": wall, "grasps_per_s": grasps / t["seconds"]}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description="icr-jax sweep: hull reuse and host devices")
-    ap.add_argument("--count", type=int, default=2048)
-    ap.add_argument("--chunk-size", type=int, default=256, dest="chunk_size")
-    ap.add_argument("--test", default="lp", choices=("primitive", "lp"))
+def task_overhead(n_workers: int, n_tasks: int) -> dict:
+    """Seconds per trivial task (submit to result, all in flight at once) on a fresh LocalCluster."""
+    os.environ["PYTHONPATH"] = env()["PYTHONPATH"]
+    from dask.distributed import Client, LocalCluster, wait
+
+    with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        client.submit(int, 0, pure=False).result()       # the workers are up
+        rounds = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            futs = [client.submit(int, i, pure=False) for i in range(n_tasks)]
+            wait(futs)
+            rounds.append((time.perf_counter() - t0) / n_tasks)
+            del futs
+        t0 = time.perf_counter()
+        for i in range(20):
+            client.submit(int, i, pure=False).result()
+        latency = (time.perf_counter() - t0) / 20
+    return {"workers": n_workers, "per_task_in_flight_s": statistics.median(rounds), "one_at_a_time_s": latency}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=512, help="grasps per contact model (default 512)")
+    ap.add_argument("--chunk-size", type=int, default=64, dest="chunk_size")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--tasks", type=int, default=500, help="trivial tasks for the scheduler overhead")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
-    args = ap.parse_args()
-    t_all = time.perf_counter()
-    load0 = os.getloadavg()
-    tmp = tempfile.mkdtemp(prefix="icr-sweep-bench-")
+    a = ap.parse_args(argv)
+    tmp = tempfile.mkdtemp(prefix="sweep-speed-")
+    res = {"grid": GRID, "count_per_contact_model": a.count, "contact_models": CONTACT_MODELS,
+           "chunk_size": a.chunk_size, "seed": a.seed, "repeats": a.repeats, "machine": machine_info(),
+           "library": library_state(), "loadavg_start": list(os.getloadavg()), "runs": {n: [] for n, _ in CONFIGS}}
     try:
-        print("warm-up run (fills the compilation cache; not timed) ...", flush=True)
-        run_one(os.path.join(tmp, "warm"), None, CONFIGS[-1][2], args)
-        reference = result_files(os.path.join(tmp, "warm"))
-        runs = {name: [] for name, _, _ in CONFIGS}
-        same = True
-        for rep in range(args.repeats):
-            for name, hm, dev in CONFIGS:
-                out = os.path.join(tmp, f"r{rep}")
-                shutil.rmtree(out, ignore_errors=True)
-                m = run_one(out, hm, dev, args)
-                same &= result_files(out) == reference
-                runs[name].append(m)
-                print(f"repeat {rep}: {name}: chunks {m['chunks_s']:.2f} s, draw {m['draw_s']:.2f} s, "
-                      f"process {m['wall_s']:.2f} s", flush=True)
+        print("untimed warm-up run (fills the compilation cache) ...", flush=True)
+        first = os.path.join(tmp, "warm")
+        run_one(first, [], a)
+        ref = result_files(first)
+        for rep in range(a.repeats):
+            for name, extra in CONFIGS:
+                out = os.path.join(tmp, f"{name.replace(' ', '-')}-{rep}")
+                r = run_one(out, extra, a)
+                r["same_bytes"] = result_files(out) == ref
+                res["runs"][name].append(r)
+                print(f"  {name:12s}: sweep {r['sweep_s']:6.1f} s, process {r['process_wall_s']:6.1f} s, "
+                      f"{r['grasps_per_s']:6.1f} grasps/s, same bytes: {r['same_bytes']}", flush=True)
+                shutil.rmtree(out)
+        med = {n: statistics.median(x["grasps_per_s"] for x in runs) for n, runs in res["runs"].items()}
+        res["median_grasps_per_s"] = med
+        res["ratio_to_one_process"] = {n: v / med["one process"] for n, v in med.items()}
+        res["all_same_bytes"] = all(x["same_bytes"] for runs in res["runs"].values() for x in runs)
+        res["scheduler_overhead"] = [task_overhead(n, a.tasks) for n in (1, 2)]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    med = {name: {k: statistics.median(m[k] for m in ms) for k in ("chunks_s", "draw_s", "wall_s")}
-           for name, ms in runs.items()}
-    base = med[CONFIGS[0][0]]
-    print(f"\n{args.count} cup grasps, {args.test} test, mu 0.5, L 8 + centre, InsphereTWS(0.75), "
-          f"chunks of {args.chunk_size}; medians of {args.repeats}")
-    print(f"{'configuration':48s} {'chunks s':>9s} {'ms/grasp':>9s} {'draw s':>7s} {'process s':>10s} {'speed-up':>9s}")
-    for name, m in med.items():
-        print(f"{name:48s} {m['chunks_s']:9.2f} {m['chunks_s'] / args.count * 1e3:9.2f} {m['draw_s']:7.2f} "
-              f"{m['wall_s']:10.2f} {base['chunks_s'] / m['chunks_s']:8.2f}x")
-    print(f"result files identical in every run: {same}")
-    os.makedirs(args.out, exist_ok=True)
-    payload = {"count": args.count, "chunk_size": args.chunk_size, "test": args.test, "seed": args.seed,
-               "repeats": args.repeats, "model": "bundled cup (icr_jax.data), centre of mass",
-               "contact": "Frictional(mu=0.5, edges=8, centre_wrench=True)", "tws": "InsphereTWS(0.75)",
-               "configs": [{"name": n, "hull_memory": hm, "host_devices": d} for n, hm, d in CONFIGS],
-               "runs": runs, "medians": med, "result_files_identical": same,
-               "machine": dict(machine_info(), jax_devices="per configuration (each sweep is a subprocess)"),
-               "library": library_state(),
-               "loadavg_start": load0, "loadavg_end": os.getloadavg(),
-               "wall_s": time.perf_counter() - t_all}
-    path = os.path.join(args.out, "sweep_speed.json")
-    with open(path, "w") as f:
-        json.dump(payload, f, indent=1)
-    print(f"wrote {path}")
-    if not same:
-        raise SystemExit("result files differ between configurations")
+    res["loadavg_end"] = list(os.getloadavg())
+    print()
+    print(f"{'configuration':14s} {'grasps/s':>9s} {'x one process':>14s}")
+    for n, v in res["median_grasps_per_s"].items():
+        print(f"{n:14s} {v:9.1f} {res['ratio_to_one_process'][n]:14.2f}")
+    for o in res["scheduler_overhead"]:
+        print(f"scheduler, {o['workers']} worker(s): {o['per_task_in_flight_s'] * 1e3:.2f} ms per task in flight, "
+              f"{o['one_at_a_time_s'] * 1e3:.2f} ms per task one at a time")
+    print(f"result files identical in every run: {res['all_same_bytes']}")
+    os.makedirs(a.out, exist_ok=True)
+    with open(os.path.join(a.out, "sweep_speed.json"), "w") as fh:
+        json.dump(res, fh, indent=1)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

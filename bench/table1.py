@@ -9,25 +9,19 @@ both tests), frictional contact, TWS = InsphereTWS(0.75), connected growth (the 
 primitive test (PW, Alg. 3) and LP test (LP, Alg. 2).  Run without and with the centre column
 (``--centre both|on|off``); the paper does not say whether its cones had it.
 
-Times: each cell's grasps go through ``compute_icr_batch`` in consecutive sub-batches of
-``--sub`` grasps (default 256; batch_size 64 inside), prepared once for both tests
-(``prepare_batch`` on the hulls ``random_grasps`` computed with ``return_hulls=True``, passed as
-``prepared=``), so Qhull runs once per grasp for both tests (its time is in the grasp
-generation) and the zones are built once per cell (their time is counted in full in each
-test's time, as each test alone would need them).  Mean time per grasp = (zones + sum of the
-sub-batch totals) / grasps (reported with and without the kernel compile time of first-seen
-shapes).  Max time per grasp = the max over sub-batches (that compiled nothing) of (the
-sub-batch total + its share of the zones) / its size: a per-sub-batch average, not a single
-grasp's time.  A warm-up (16 grasps of the first mu of each L, both tests: the kernels depend
-on L, not on mu) compiles the kernels; each L's runs in a background thread while the grasps of
-the next L are drawn, and the cells of an L start when its kernels are ready (cells that ran
-while a later L's warm-up was still going are marked ``beside_warm_up``: in a cold run their
-times include that contention).  The time spent waiting for warm-ups is reported apart
-("warm-up"); it, the generation (which the overlapping compiles slow down) and everything else
-are in the variant's wall time.
+The run is one sweep per variant (icr_jax.sweep: 9 contact models x both tests, chunks of
+``--sub`` grasps, default 256): chunk k of a cell draws its grasps from a seed derived from
+(SEED, the cell's contact model, k), the hulls Qhull made while drawing serve both tests, and
+the zones are built once per chunk for both tests.  Times, from the sweep's timing files: mean
+time per grasp = (zones + sum of the chunk batch totals) / grasps, the zones counted in full in
+each test's time (as each test alone would need them), reported with and without the kernel
+compile time of first-seen shapes; max time per grasp = the max over chunks that compiled
+nothing of (the chunk's batch total + its zones) / its size: a per-chunk average, not a single
+grasp's time.  The variant's wall time is the whole sweep (drawing, compiles, regions, files).
 
 Run:  python bench/table1.py            (1000 grasps per cell, both variants)
       python bench/table1.py --quick    (50 grasps per cell)
+      python bench/table1.py --centre on --no-compile-cache   (one cold variant)
 Writes bench/results/table1.json and bench/results/table1.md (after every cell, so a long run
 leaves partial results).
 """
@@ -47,16 +41,17 @@ from host_devices import split_cpu  # noqa: E402
 
 split_cpu()  # one XLA CPU device per core, before JAX starts (bench/host_devices.py)
 
+import tempfile  # noqa: E402
+
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
-from icr_jax.batch import prepare_batch  # noqa: E402
-from icr_jax.zones import rows_needed  # noqa: E402
+from icr_jax import sweep  # noqa: E402
 
 from provenance import library_state, machine_info  # noqa: E402
 
 MUS = (0.2, 0.5, 0.8)
-TARGET_S, TARGET_COUNT = 60.0, 1000   # the issue's bound on a variant's wall time, at 1000 grasps per cell
+TARGET_S, TARGET_COUNT = 30.0, 1000   # the issue's bound on a variant's wall time, at 1000 grasps per cell
 
 
 def target_verdict(var):
@@ -133,123 +128,75 @@ def icrcpp_check(obj, log):
     return out
 
 
-def run_cell(obj, grasps, preps, prep_s, contact, tws, test, sub, rows):
-    """Sub-batched compute_icr_batch over a cell's grasps, with their zones prepared once for both
-    tests (``preps``, from the hulls random_grasps computed; ``prep_s`` seconds, counted in full
-    in each test's time, as each test alone would need it).
+def _timings(folder):
+    """The chunk timing files of a sweep folder: {(group, chunk): payload}."""
+    out = {}
+    for name in sorted(os.listdir(folder)):
+        if name.startswith("timing-") and name[7:9].isdigit():
+            with open(os.path.join(folder, name)) as fh:
+                t = json.load(fh)
+            out[(t["group"], t["chunk"])] = t
+    return out
 
-    Returns a dict of figures."""
-    n = len(grasps)
-    tot = prep_s
-    comp = 0.0
-    per_sub, points, status, lp_solves, host = [], [], [], 0, 0
-    for s0 in range(0, n, sub):
-        g = grasps[s0:s0 + sub]
-        r = icr.compute_icr_batch(obj, g, contact=contact, tws=tws, test=test, explore="connected",
-                                  prepared=preps[s0:s0 + sub], min_zone_rows=rows)
-        t = r.timing_s
-        tot += t["total"]
-        comp += t["compile"]
-        if t["compile"] == 0.0:
-            per_sub.append((t["total"] + prep_s * len(g) / n) / len(g))
-        points.append(r.sizes.sum(axis=1)[r.status == 0])
-        status.append(r.status)
-        lp_solves += int(r.lp_solves.sum())
-        host += int(r.host_decisions.sum())
-    pts = np.concatenate(points)
-    st = np.concatenate(status)
+
+def cell_figures(r, ci, group_timings, n):
+    """The Table I figures of condition ``ci`` (its SweepResult ``r``) from its chunks' timings:
+    mean = (zones + sum of the chunk batch totals) / grasps, the zones (built once per chunk for
+    both tests) counted in full in each test; max = the largest per-chunk average over the
+    chunks that compiled nothing."""
+    tot = comp = 0.0
+    per_sub = []
+    for t in group_timings:
+        reg = next(x for x in t["regions"] if x["condition"] == ci)
+        size = t["size"]
+        tot += reg["total"] + t["zones"]
+        comp += reg["compile"]
+        if reg["compile"] == 0.0:
+            per_sub.append((reg["total"] + t["zones"]) / size)
+    ok = r.status == 0
+    pts = r.sizes[ok].sum(axis=1)
     return {"mean_icr_points": float(pts.mean()) if pts.size else math.nan,
             "std_icr_points": float(pts.std()) if pts.size else math.nan,
-            "ok": int((st == 0).sum()), "not_ok": int((st != 0).sum()),
+            "ok": int(ok.sum()), "not_ok": int((~ok).sum()),
             "mean_s": tot / n, "mean_s_excl_compile": (tot - comp) / n, "compile_s": comp, "total_s": tot,
             "max_sub_batch_s_per_grasp": max(per_sub) if per_sub else math.nan,
-            "sub_batches_timed_for_max": len(per_sub), "lp_solves": lp_solves, "host_decisions": host}
+            "sub_batches_timed_for_max": len(per_sub), "lp_solves": int(r.lp_solves.sum()),
+            "host_decisions": int(r.host_decisions.sum())}
 
 
-def run_variant(obj, centre, count, sub, tests, log, save, out):
-    """Fill ``out`` (saved after every cell) with the variant's figures."""
+def run_variant(obj, centre, count, sub, tests, log, save, out, folder):
+    """One variant as one sweep (9 contact models x the tests, ``sub`` grasps per chunk) into
+    ``folder``; fill ``out`` with its figures."""
     tws = icr.InsphereTWS(0.75)
+    contacts = [icr.Frictional(mu=mu, edges=L, centre_wrench=centre) for L in LS for mu in MUS]
+    conds = sweep.grid(contacts, [tws], list(tests))
     t_var = time.perf_counter()
-    cells = out["cells"]
-    t0 = time.perf_counter()
-    grasps, hulls, rows = {}, {}, {}
-    warm_compile = []
-
-    def warm_up(L):
-        # compile the kernels of L's shape (both tests): they depend on L (columns, zone
-        # capacity), not on mu, so 16 grasps of the first mu do it
-        c = icr.Frictional(mu=MUS[0], edges=L, centre_wrench=centre)
-        for test in tests:
-            k = min(16, count)
-            r = icr.compute_icr_batch(obj, grasps[(L, MUS[0])][:k], contact=c, tws=tws, test=test,
-                                      hulls=hulls[(L, MUS[0])][:k], min_zone_rows=rows[L])
-            warm_compile.append(r.timing_s["compile"])
-            if r.timing_s["compile"]:
-                log(f"    warm-up L {L} {test}: {r.timing_s['total']:.2f} s (compile {r.timing_s['compile']:.2f} s)")
-
-    # the warm-up of each L runs in a background thread while the grasps of the next L are
-    # drawn (Qhull threads), so that the compiles (one core each) overlap the generation; the
-    # cells of an L start once its kernels are ready (a later L's warm-up may still be running
-    # then: such cells are marked, their times include that contention)
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(1) as bg:
-        warm = {}
-        for L in LS:
-            for mu in MUS:
-                c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-                # the hulls random_grasps computed to check force closure serve both tests
-                grasps[(L, mu)], hulls[(L, mu)] = icr.random_grasps(obj, c, n_fingers=4, count=count, seed=SEED,
-                                                                     return_hulls=True)
-            # one zone capacity per L (the largest any of its grasps needs), so every cell of that
-            # L runs on one compiled kernel per test instead of one per capacity bucket
-            rows[L] = max(rows_needed(h) for mu in MUS for h in hulls[(L, mu)])
-            warm[L] = bg.submit(warm_up, L)
-        t_grasps = time.perf_counter() - t0
-        log(f"variant centre={'on' if centre else 'off'}: {9 * count} grasps generated in {t_grasps:.1f} s")
-        out.update(centre_column=centre, count=count, grasp_generation_s=t_grasps,
-                   zone_rows={str(L): r for L, r in rows.items()})
-        t_warm = 0.0
-        order = [(L, mu) for L in LS for mu in MUS]
-
-        def prepare(L, mu):
-            # eps and search zones of a cell, once for both tests (compute_icr_batch(prepared=...));
-            # built in a second background thread while the previous cell's kernels run, since
-            # those leave about 0.4 of the 2 cores idle (host steps between kernel calls); the
-            # time counted is this call's own wall time, contention included
-            c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-            t0 = time.perf_counter()
-            preps = prepare_batch(obj, grasps[(L, mu)], c, tws, hulls=hulls[(L, mu)])
-            return preps, time.perf_counter() - t0
-
-        with ThreadPoolExecutor(1) as prep_bg:
-            pending = prep_bg.submit(prepare, *order[0])
-            for i, (L, mu) in enumerate(order):
-                if mu == MUS[0]:
-                    t1 = time.perf_counter()
-                    warm[L].result()
-                    t_warm += time.perf_counter() - t1
-                c = icr.Frictional(mu=mu, edges=L, centre_wrench=centre)
-                cell = {"L": L, "mu": mu, "M": c.num_columns(), "grasps_first": grasps[(L, mu)][:3].tolist(),
-                        "beside_warm_up": not all(f.done() for f in warm.values())}
-                preps, prep_s = pending.result()
-                if i + 1 < len(order):
-                    pending = prep_bg.submit(prepare, *order[i + 1])
-                cell["zones_s"] = prep_s
-                for test in tests:
-                    cell[test] = run_cell(obj, grasps[(L, mu)], preps, prep_s, c, tws, test, sub, rows[L])
-                cells[f"L{L}_mu{mu}"] = cell
-                msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
-                                 f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
-                                 f"{cell[t]['max_sub_batch_s_per_grasp'] * 1e3:.1f}" for t in tests)
-                log(f"  L {L:2d} mu {mu}: {msg}{' (beside a warm-up)' if cell['beside_warm_up'] else ''}")
-                out["warmup_s"] = t_warm
-                out["warmup_compile_s"] = sum(warm_compile)
-                out["wall_s_so_far"] = time.perf_counter() - t_var
-                save()
-    log(f"  waited {t_warm:.1f} s for warm-ups (compile {sum(warm_compile):.1f} s in all, each from the end of "
-        f"its L's generation on)")
-    out["wall_s"] = time.perf_counter() - t_var
-    out["cells_s"] = out["wall_s"] - t_grasps - t_warm
+    sweep.run_sweep(obj, folder, conditions=conds, count=count, seed=SEED, chunk_size=sub, zone_rows="chunk",
+                    progress=lambda line: log("    " + line))
+    wall = time.perf_counter() - t_var
+    res = sweep.load_sweep(folder)
+    timings = _timings(folder)
+    groups = res.header["arguments"]["groups"]
+    n_chunks = -(-count // sub)
+    for t in timings.values():
+        t["size"] = min(sub, count - t["chunk"] * sub)
+    draw = sum(t["draw"] for t in timings.values())
+    compile_s = sum(x["compile"] for t in timings.values() for x in t["regions"])
+    for g, (L, mu) in enumerate((L, mu) for L in LS for mu in MUS):
+        gt = [timings[(g, k)] for k in range(n_chunks) if (g, k) in timings]
+        first = res[groups[g][0]]
+        cell = {"L": L, "mu": mu, "M": contacts[g].num_columns(), "grasps_first": first.grasps[:3].tolist(),
+                "zones_s": sum(t["zones"] for t in gt), "draw_s": sum(t["draw"] for t in gt)}
+        for ci in groups[g]:
+            cell[conds[ci].test] = cell_figures(res[ci], ci, gt, count)
+        out["cells"][f"L{L}_mu{mu}"] = cell
+        msg = " | ".join(f"{t}: {cell[t]['mean_icr_points']:6.2f} pts, {cell[t]['mean_s_excl_compile'] * 1e3:8.1f} "
+                         f"ms/grasp ({cell[t]['mean_s'] * 1e3:.1f} with compile), max "
+                         f"{cell[t]['max_sub_batch_s_per_grasp'] * 1e3:.1f}" for t in tests)
+        log(f"  L {L:2d} mu {mu}: {msg}")
+    out.update(centre_column=centre, count=count, grasp_generation_s=draw, warmup_compile_s=compile_s,
+               wall_s=wall, cells_s=wall - draw)
+    save()
     return out
 
 
@@ -275,7 +222,8 @@ def markdown(res):
         f"Model `{res['model']}` (S = {res['S']}), torque origin: the file origin (`center=None`), taken as the "
         f"cup's centre of mass per the issue; the mesh's centre of mass (`center=\"mass\"`) is at "
         f"{res['origin_mass_mm']} mm from it. {res['count']} random 4-finger force-closure grasps per cell "
-        f"(`random_grasps`, seed {SEED}, the same grasps for both tests), frictional contact, "
+        f"(one `icr_jax.sweep` per variant, seed {SEED}, chunks of {res['sub']} grasps, the same grasps for both "
+        "tests), frictional contact, "
         "TWS = InsphereTWS(0.75), connected growth (BFS), float32 device decisions re-decided in float64.",
         "",
         f"Machine: {m.get('cpu_model', '')}, {m['cpus_available']} CPUs, {m['platform']}, jax {m['jax']} "
@@ -283,10 +231,10 @@ def markdown(res):
         f"them, see bench/host_devices.py; the primitive test's native kernel uses one); shared with other developers during the run, so times are noisy. "
         "Paper: Matlab, GLPK and Qhull on a Core 2 Duo 2.9 GHz.",
         "",
-        "Times per grasp: ours = (the cell's zone building, done once for both tests and counted in each) + "
-        "sum of the sub-batch `compute_icr_batch` totals, / grasps, kernel compile "
-        "excluded (the warm-up and compile are in the variant's wall time); max = the largest sub-batch "
-        f"average over sub-batches of {res['sub']} grasps that compiled nothing (not a single grasp's time).",
+        "Times per grasp: ours = (the cell's zone building, done once per chunk for both tests and counted in "
+        "each) + sum of the chunks' `compute_icr_batch` totals, / grasps, kernel compile "
+        "excluded (the compiles are in the variant's wall time); max = the largest chunk "
+        f"average over chunks of {res['sub']} grasps that compiled nothing (not a single grasp's time).",
         "",
     ]
     for name, var in res["variants"].items():
@@ -295,13 +243,9 @@ def markdown(res):
                   f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
                   + (f"(the issue's target, under {TARGET_S:.0f} s: {target_verdict(var)}) "
                      if target_verdict(var) else "")
-                  + f"(grasp generation {var['grasp_generation_s']:.1f} s, waiting for warm-ups {var['warmup_s']:.1f} s "
-                  f"(kernel compiles {var['warmup_compile_s']:.1f} s in all, from the end of each L's generation on), "
-                  f"cells {var.get('cells_s', math.nan):.1f} s)"
+                  + f"(grasp drawing {var['grasp_generation_s']:.1f} s, kernel compiles "
+                  f"{var['warmup_compile_s']:.1f} s, the rest {var.get('cells_s', math.nan) - var['warmup_compile_s']:.1f} s)"
                   f"{'' if 'wall_s' in var else ' (unfinished)'}. "
-                  + (f"Cells that ran beside a later L's warm-up (their times include that contention): "
-                     f"{', '.join(k for k, c in var['cells'].items() if c.get('beside_warm_up'))}. "
-                     if any(c.get('beside_warm_up') for c in var['cells'].values()) else "")
                   + f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
                   "",
                   "| L | μ | ICR LP | paper | ICR PW | paper | t LP (s) | paper | t PW (s) | paper | max t LP | paper "
@@ -342,8 +286,7 @@ def markdown(res):
                   f"(scores: {res['match_scores']}).", ""]
     cache = res.get("compile_cache")
     lines.append(f"Whole run: {res.get('wall_s', math.nan):.1f} s wall. JAX persistent compilation cache: "
-                 f"{'`' + cache + '`' if cache else 'off'} (a warm cache makes the warm-up compile near 0; "
-                 "see each variant's compile figure).")
+                 f"{'`' + cache + '`' if cache else 'off'} (see each variant's compile figure).")
     return "\n".join(lines) + "\n"
 
 
@@ -353,7 +296,10 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="50 grasps per cell")
     ap.add_argument("--centre", choices=("both", "on", "off"), default="both", help="centre column variant(s)")
     ap.add_argument("--sub", type=int, default=None,
-                    help="grasps per compute_icr_batch call (default 256: four kernel calls of 64)")
+                    help="grasps per sweep chunk (default 256: four kernel calls of 64)")
+    ap.add_argument("--sweep-dir", default=None,
+                    help="keep the sweep folders here (DIR/centre-on, DIR/centre-off; an existing one resumes); "
+                         "default: a temporary folder, removed at the end")
     ap.add_argument("--tests", default="primitive,lp", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--host-devices", type=int, default=None,
@@ -386,9 +332,9 @@ def main(argv=None):
            "tws": icr.InsphereTWS(0.75).describe(), "explore": "connected", "machine": machine_info(), "library": library_state(),
            "compile_cache": str(cache) if cache else None,
            "loadavg_start": list(os.getloadavg()), "paper": {f"L{L}_mu{mu}": v for (L, mu), v in PAPER.items()},
-           "timing_note": "mean = (cell zones_s, counted in each test) + sum of sub-batch totals) / grasps "
-                          "(also without compile); max = max over compile-free sub-batches of (total + their "
-                          "share of zones_s) / size", "variants": {}}
+           "timing_note": "mean = (the chunks' zones, counted in each test, + their batch totals) / grasps "
+                          "(also without compile); max = max over compile-free chunks of (total + zones) / size",
+           "variants": {}}
     os.makedirs(a.out, exist_ok=True)
 
     def save():
@@ -401,9 +347,11 @@ def main(argv=None):
     variants = {"both": (False, True), "on": (True,), "off": (False,)}[a.centre]
     for centre in variants:
         name = "on" if centre else "off"
-        var = {"cells": {}, "grasp_generation_s": math.nan, "warmup_s": math.nan, "warmup_compile_s": math.nan}
+        var = {"cells": {}, "grasp_generation_s": math.nan, "warmup_compile_s": math.nan}
         res["variants"][name] = var
-        run_variant(obj, centre, count, a.sub, tests, log, save, var)
+        with tempfile.TemporaryDirectory(prefix="table1-") as tmp:
+            folder = os.path.join(a.sweep_dir or tmp, f"centre-{name}")
+            run_variant(obj, centre, count, a.sub, tests, log, save, var, folder)
         var["match"] = match_score(var, tests)
         verdict = f" (target < {TARGET_S:.0f} s: {target_verdict(var)})" if target_verdict(var) else ""
         log(f"variant centre {name}: wall {var['wall_s']:.1f} s{verdict}; mean |rel diff| vs paper {var['match'][0]:.3f}")

@@ -36,9 +36,10 @@ class SweepWorker(WorkerPlugin):
     """Per-worker state of one sweep: loaded once when the plugin is registered (and on every
     worker that joins later), kept between the sweep's tasks, closed at teardown."""
 
-    def __init__(self, obj, conditions, arguments: dict, batch_kwargs: dict, cache_dir: Optional[str] = None):
+    def __init__(self, obj, conditions, arguments: dict, batch_kwargs: dict, zone_rows=None,
+                 cache_dir: Optional[str] = None):
         self.obj, self.conditions, self.arguments = obj, list(conditions), arguments
-        self.batch_kwargs, self.cache_dir = dict(batch_kwargs), cache_dir
+        self.batch_kwargs, self.zone_rows, self.cache_dir = dict(batch_kwargs), zone_rows, cache_dir
         self.runner = None
 
     def setup(self, worker) -> None:
@@ -48,7 +49,7 @@ class SweepWorker(WorkerPlugin):
         enable_compilation_cache(self.cache_dir)
         if self.arguments["dtype"] == "float64":   # this worker process runs the sweep's kernels
             jax.config.update("jax_enable_x64", True)
-        self.runner = ChunkRunner(self.obj, self.conditions, self.arguments, self.batch_kwargs)
+        self.runner = ChunkRunner(self.obj, self.conditions, self.arguments, self.batch_kwargs, self.zone_rows)
 
     def teardown(self, worker) -> None:
         if self.runner is not None:
@@ -62,14 +63,14 @@ def compute_chunk(sid: str, g: int, k: int):
     return (g, k) + plugin.runner.run(g, k)
 
 
-def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: dict, todo,
+def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: dict, todo, zone_rows=None,
                retries: int = 2, cache_dir: Optional[str] = None) -> Iterator[tuple]:
     """Submit one task per (group, chunk) of ``todo``; yield (g, k, bytes, timing) as they finish."""
     if not todo:
         return
     sid = sweep_id(arguments)
     name = plugin_name(sid)
-    client.register_plugin(SweepWorker(obj, conditions, arguments, batch_kwargs, cache_dir), name=name)
+    client.register_plugin(SweepWorker(obj, conditions, arguments, batch_kwargs, zone_rows, cache_dir), name=name)
     try:
         futures = [client.submit(compute_chunk, sid, g, k, key=f"icr_jax-chunk-{sid[:12]}-{g:02d}-{k:06d}",
                                  retries=retries) for g, k in todo]

@@ -53,6 +53,19 @@ __all__ = ["run_sweep", "load_sweep", "Condition", "grid", "chunk_seed", "ChunkR
            "SweepResults", "sweep_arguments", "FORMAT", "object_fingerprint"]
 
 
+
+def ladder_rows(need: int) -> int:
+    """The smallest of 64, 96, 128, 192, 256, 384, ... (2^j and 1.5 x 2^j) >= ``need``:
+    chunks of one contact model then share one or two kernel shapes (a new one compiles in
+    seconds), at most 1.5x the rows they need (kernel time is about linear in the rows)."""
+    v = 64
+    while True:
+        for r in (v, v * 3 // 2):
+            if r >= need:
+                return r
+        v *= 2
+
+
 class Condition(NamedTuple):
     """One cell of a sweep: contact model, task wrench space, inclusion test, exploration."""
 
@@ -113,22 +126,36 @@ def sweep_arguments(obj: GraspObject, conditions, count: int, n_fingers: int, se
 
 # ----------------------------------------------------------------------------- one chunk
 
-def compute_regions(obj, grasps, hulls, conds, dtype, batch_kwargs) -> list:
-    """The one call into the batch layer: a BatchResult per condition of ``conds`` (one contact
-    model) on ``grasps`` (B, N) with their ``hulls``; zones built once per TWS shared by tests."""
-    from .batch import compute_icr_batch, prepare_batch
+def compute_regions(obj, grasps, hulls, conds, dtype, batch_kwargs, zone_rows=None):
+    """The one call into the batch layer: (a BatchResult per condition of ``conds``, the seconds
+    spent building shared zones) on ``grasps`` (B, N) of one contact model, with their ``hulls``.
 
-    out, prepared = [], {}
+    Zones are built once per TWS that several tests share (``prepared=``), else the hulls are
+    handed over (``hulls=``).  ``zone_rows``: None (compute_icr_batch's capacity buckets), an
+    integer (its ``min_zone_rows``) or "chunk" (the largest need of these grasps, rounded up by
+    :func:`ladder_rows`, so that the chunks share few kernel shapes).  Speed only.
+    """
+    from .batch import compute_icr_batch, prepare_batch
+    from .zones import rows_needed
+
+    kw = dict(batch_kwargs)
+    if zone_rows == "chunk":
+        need = max((rows_needed(h) for h in hulls if h is not None), default=1)
+        kw["min_zone_rows"] = ladder_rows(need)
+    elif zone_rows is not None:
+        kw["min_zone_rows"] = zone_rows
+    out, prepared, t_zones = [], {}, 0.0
     for c in conds:
         tkey = canonical_json(c.tws.describe())
         shared = sum(canonical_json(d.tws.describe()) == tkey for d in conds) > 1
         if shared and tkey not in prepared:
-            prepared[tkey] = prepare_batch(obj, grasps, c.contact, c.tws, hulls=hulls,
-                                           threads=batch_kwargs.get("threads"))
+            t0 = time.perf_counter()
+            prepared[tkey] = prepare_batch(obj, grasps, c.contact, c.tws, hulls=hulls, threads=kw.get("threads"))
+            t_zones += time.perf_counter() - t0
         extra = {"prepared": prepared[tkey]} if shared else {"hulls": hulls}
         out.append(compute_icr_batch(obj, grasps, contact=c.contact, tws=c.tws, test=c.test, explore=c.explore,
-                                     dtype=dtype, **extra, **batch_kwargs))
-    return out
+                                     dtype=dtype, **extra, **kw))
+    return out, t_zones
 
 
 def _record(ci: int, index: int, b, i: int) -> dict:
@@ -153,9 +180,10 @@ class ChunkRunner:
     ``run(g, k)`` gives the chunk file's bytes and its timing; it depends on the header only.
     """
 
-    def __init__(self, obj: GraspObject, conditions, arguments: dict, batch_kwargs: dict):
+    def __init__(self, obj: GraspObject, conditions, arguments: dict, batch_kwargs: dict, zone_rows=None):
         from .sampling import thread_count
         self.obj, self.conditions, self.args, self.batch_kwargs = obj, list(conditions), arguments, batch_kwargs
+        self.zone_rows = zone_rows
         self.groups = _groups(self.conditions)
         self.sweep_id = sweep_id(arguments)
         self._threads = thread_count(batch_kwargs.get("threads"))
@@ -181,14 +209,16 @@ class ChunkRunner:
                                       seed=chunk_seed(a["seed"], contact, k), return_hulls=True,
                                       threads=self._threads, pool=self._pool)
         t_draw = time.perf_counter() - t0
-        batches = compute_regions(self.obj, grasps, hulls, [self.conditions[i] for i in idx], a["dtype"],
-                                  self.batch_kwargs)
+        batches, t_zones = compute_regions(self.obj, grasps, hulls, [self.conditions[i] for i in idx], a["dtype"],
+                                           self.batch_kwargs, self.zone_rows)
         records = [_record(ci, start + i, b, i) for ci, b in zip(idx, batches) for i in range(n)]
         payload = {"format": FORMAT, "sweep": self.sweep_id, "group": g, "chunk": k, "start": start, "count": n,
                    "contact": contact.describe(), "grasps": [[int(x) for x in row] for row in grasps],
                    "results": records}
-        timing = {"group": g, "chunk": k, "draw": t_draw, "seconds": time.perf_counter() - t0,
-                  "regions": [float(b.timing_s["total"]) for b in batches], "pid": os.getpid()}
+        timing = {"group": g, "chunk": k, "draw": t_draw, "zones": t_zones, "seconds": time.perf_counter() - t0,
+                  "regions": [{"condition": ci, "total": float(b.timing_s["total"]),
+                               "compile": float(b.timing_s["compile"])} for ci, b in zip(idx, batches)],
+                  "pid": os.getpid()}
         return canonical_json(payload, pretty=True).encode(), timing
 
 
@@ -250,7 +280,7 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
               n_fingers: int = 4, seed: int = 0, contact=None, tws=None, test: str = "primitive",
               explore: str = "connected", chunk_size: int = 64, dtype=None,
               progress: Optional[Callable[[str], None]] = None, bar: bool = False, client=None,
-              **batch_kwargs) -> dict:
+              zone_rows="chunk", **batch_kwargs) -> dict:
     """Run (or resume) a sweep into the folder ``out``; returns the summary.
 
     Args:
@@ -261,6 +291,7 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
       progress: called with one line per chunk (e.g. ``print``).  bar: a tqdm progress bar.
       client: a ``dask.distributed.Client``: chunks become tasks on its workers
         (:mod:`icr_jax.cluster`); the files are the same as without.
+      zone_rows: the kernels' zone capacity (:func:`compute_regions`; default "chunk"); speed only.
       batch_kwargs: further keywords for ``compute_icr_batch`` (``threads``, ``lanes``, ...); they
         change speed, not results, and are not part of the sweep's identity.
     Raises:
@@ -291,12 +322,12 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     todo = [t for t in tasks if not check_chunk(out, args, sid, *t)]
     t_all = time.perf_counter()
     if client is None:
-        runner = ChunkRunner(obj, conditions, args, batch_kwargs)
+        runner = ChunkRunner(obj, conditions, args, batch_kwargs, zone_rows)
         results = ((g, k) + runner.run(g, k) for g, k in todo)
     else:
         from .cluster import run_chunks
         runner = None
-        results = run_chunks(client, obj, conditions, args, batch_kwargs, todo)
+        results = run_chunks(client, obj, conditions, args, batch_kwargs, todo, zone_rows=zone_rows)
     _drive(out, results, len(tasks), len(todo), say, bar)
     if runner is not None:
         runner.close()

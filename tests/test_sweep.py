@@ -1,8 +1,12 @@
-"""Durable sweeps (icr_jax.sweep, ``icr-jax sweep``) and determinism.
+"""Durable grid sweeps (icr_jax.sweep, ``icr-jax sweep``) and determinism.
 
+* Conditions with the same contact model share their grasps; chunk k of a contact model draws
+  from (sweep seed, contact model, k) alone, so its grasps do not depend on the rest of the grid.
 * A sweep killed with SIGKILL midway and started again with the same arguments recomputes no
   finished chunk and ends with files byte-identical to an uninterrupted run's.
-* Other arguments into the same folder are refused (exit status 1), leaving the folder alone.
+* Other arguments, or a folder of the older format, are refused (exit status 1), leaving the
+  folder alone.
+* random_grasps' certified screen changes no grasp.
 * Determinism: the same inputs and seed give byte-identical result files; float32 and float64
   device decisions give the same regions on the shared models.
 """
@@ -24,8 +28,9 @@ from icr_jax import data, sweep
 from icr_jax.errors import SweepError
 
 REPO = Path(__file__).resolve().parent.parent
-ARGS = ["cup", "--count", "12", "--fingers", "4", "--seed", "3", "--chunk-size", "2"]
-N_CHUNKS = 6
+ARGS = ["cup", "--mu", "0.5", "0.8", "--edges", "6", "--test", "primitive", "lp", "--count", "6",
+        "--fingers", "4", "--seed", "3", "--chunk-size", "2", "--progress", "lines"]
+CHUNKS = [f"chunk-{g:02d}-{k:06d}.json" for g in range(2) for k in range(3)]
 
 
 def _cli(out, *extra):
@@ -46,42 +51,87 @@ def _result_files(folder: Path) -> dict:
             if p.is_file() and not p.name.startswith("timing-")}
 
 
+def _conditions():
+    return sweep.grid([icr.Frictional(mu=0.5, edges=6), icr.Frictional(mu=0.8, edges=6)],
+                      [icr.InsphereTWS(0.75)], ["primitive", "lp"])
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """An uninterrupted CLI sweep (also fills the compilation cache for the runs below)."""
+    """An uninterrupted CLI sweep (2 contact models x 2 tests, 3 chunks each)."""
     out = tmp_path_factory.mktemp("sweep") / "ref"
     r = subprocess.run(_cli(out, "-q"), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     return out
 
 
+def test_grid_is_the_cartesian_product():
+    c = [icr.Frictional(mu=m, edges=L) for L in (6, 8) for m in (0.2, 0.5)]
+    g = sweep.grid(c, [icr.InsphereTWS(0.75), icr.SphereTWS(1e-3)], ["primitive", "lp"])
+    assert len(g) == 4 * 2 * 2
+    assert g[0] == sweep.Condition(c[0], icr.InsphereTWS(0.75), "primitive", "connected")
+    assert g[1].test == "lp" and g[2].tws == icr.SphereTWS(1e-3) and g[4].contact == c[1]
+    assert len({json.dumps(x.describe(), sort_keys=True) for x in g}) == 16
+
+
 def test_uninterrupted_sweep_files(reference):
     files = _result_files(reference)
-    assert sorted(files) == ["chunk-%06d.json" % k for k in range(N_CHUNKS)] + ["header.json", "summary.json"]
+    assert sorted(files) == CHUNKS + ["header.json", "summary.json"]
     assert not [p for p in reference.iterdir() if ".tmp-" in p.name]
     header = json.loads(files["header.json"])
-    assert header["arguments"]["count"] == 12 and header["arguments"]["seed"] == 3
-    assert header["arguments"]["contact"] == {"kind": "frictional", "mu": 0.5, "edges": 8, "force": 1.0,
-                                              "centre_wrench": True}
-    assert header["conditions"]["origin"] == "mass"
-    # the drawn grasps are random_grasps' for the seed
-    cup = data.cup()
-    want = icr.random_grasps(cup, icr.Frictional(mu=0.5, edges=8), n_fingers=4, count=12, seed=3)
-    assert header["grasps"] == want.tolist()
-    # nothing time-dependent inside the result files
-    for name, blob in files.items():
+    a = header["arguments"]
+    assert header["format"] == sweep.FORMAT == "icr-jax-sweep/2"
+    assert a["count"] == 6 and a["seed"] == 3 and "grasps" not in header and "grasps" not in a
+    assert [c["contact"]["mu"] for c in a["conditions"]] == [0.5, 0.5, 0.8, 0.8]
+    assert [c["test"] for c in a["conditions"]] == ["primitive", "lp"] * 2
+    assert a["groups"] == [[0, 1], [2, 3]] and a["details"][0]["origin"] == "mass"
+    for name, blob in files.items():   # nothing time-dependent inside the result files
         assert b"timing" not in blob and b"seconds" not in blob, name
-    summary = json.loads(files["summary.json"])
     res = sweep.load_sweep(reference)
-    assert res.complete and res.index.tolist() == list(range(12))
-    assert summary["num_grasps"] == 12 and summary["icr_points"]["total"] == int(res.sizes.sum())
+    assert res.complete and len(res) == 4
+    for r in res.results:
+        assert r.index.tolist() == list(range(6))
+    # both tests of a contact model ran on the same grasps; the two contact models drew others
+    assert np.array_equal(res[0].grasps, res[1].grasps) and np.array_equal(res[2].grasps, res[3].grasps)
+    assert not np.array_equal(res[0].grasps, res[2].grasps)
+    # the LP test's regions contain the primitive test's (Alg. 2 accepts all that Alg. 3 does)
+    for pw, lp in zip(res[0].regions, res[1].regions):
+        assert all(set(p.tolist()) <= set(q.tolist()) for p, q in zip(pw, lp))
+    summary = json.loads(files["summary.json"])
+    assert summary["num_grasps"] == 24 and summary["num_chunks"] == 6
+    assert [c["icr_points"]["total"] for c in summary["conditions"]] == [int(r.sizes.sum()) for r in res.results]
+    assert res.select(test="lp", mu=0.8)[0] is res[3]
 
 
+def test_chunk_grasps_depend_only_on_seed_contact_and_chunk(reference, tmp_path):
+    """A sweep of the mu 0.8 model alone draws the same grasps for it as the two-model grid,
+    and each chunk's grasps are random_grasps' for the chunk's own seed."""
+    cup = data.cup()
+    c = icr.Frictional(mu=0.8, edges=6)
+    sweep.run_sweep(cup, tmp_path / "alone", conditions=[sweep.Condition(c, icr.InsphereTWS(0.75), "lp")],
+                    count=6, seed=3, chunk_size=2)
+    alone = sweep.load_sweep(tmp_path / "alone")[0]
+    grid = sweep.load_sweep(reference)[3]
+    assert np.array_equal(alone.grasps, grid.grasps)
+    def strip(records):   # the condition's number differs: 0 alone, 3 in the grid
+        return [{k: v for k, v in r.items() if k != "condition"} for r in records]
+    assert strip(alone.records) == strip(grid.records)
+    for k in range(3):
+        p = json.loads((reference / f"chunk-01-{k:06d}.json").read_text())
+        want = icr.random_grasps(cup, c, 4, 2, seed=sweep.chunk_seed(3, c, k))
+        assert p["grasps"] == want.tolist()
+    chunks = [tuple(map(tuple, json.loads((reference / n).read_text())["grasps"])) for n in CHUNKS]
+    assert len(set(chunks)) == len(chunks)   # no two chunks drew the same grasps
+    assert sweep.chunk_seed(3, c, 0).entropy == 3
+    assert sweep.chunk_seed(3, c, 1).generate_state(2).tolist() != sweep.chunk_seed(3, c, 0).generate_state(2).tolist()
+
+
+@pytest.mark.slow   # three sweep processes
 def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen(_cli(out, "-q"), cwd=REPO, env=_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
-    first = out / "chunk-000000.json"
+    first = out / CHUNKS[0]
     t0 = time.monotonic()
     try:
         while not first.exists():
@@ -96,10 +146,10 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     done = sorted(p.name for p in out.glob("chunk-*.json"))
-    assert 1 <= len(done) < N_CHUNKS, f"the kill came too late to test resuming: {done}"
+    assert 1 <= len(done) < len(CHUNKS), f"the kill came too late to test resuming: {done}"
     before = {name: ((out / name).stat().st_ino, (out / name).stat().st_mtime_ns) for name in done}
     # a half-written temporary file, as a kill during a write leaves behind
-    (out / ".chunk-000005.json.tmp-99999").write_bytes(b'{"chunk": 5, "res')
+    (out / f".{CHUNKS[-1]}.tmp-99999").write_bytes(b'{"chunk": 2, "res')
 
     r = subprocess.run(_cli(out), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -111,7 +161,7 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
 
     # a third run computes nothing
     r = subprocess.run(_cli(out), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0 and f"0 computed now, {N_CHUNKS} already done" in r.stdout
+    assert r.returncode == 0 and f"0 computed now, {len(CHUNKS)} already done" in r.stdout
     assert _result_files(out) == _result_files(reference)
 
 
@@ -119,38 +169,53 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
                                           (["--chunk-size", "3"], "chunk_size"), (["--test", "lp"], "test")])
 def test_other_arguments_are_refused(reference, extra, field):
     before = {p.name: p.read_bytes() for p in reference.iterdir()}
-    args = _cli(reference, *extra)
     # a repeated option: argparse keeps the last value
-    r = subprocess.run(args, cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
+    r = subprocess.run(_cli(reference, *extra), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 1
     assert "other arguments" in r.stderr and field in r.stderr, r.stderr
     assert {p.name: p.read_bytes() for p in reference.iterdir()} == before
 
 
+def test_old_format_folder_is_refused(tmp_path):
+    out = tmp_path / "old"
+    out.mkdir()
+    header = {"format": "icr-jax-sweep/1", "arguments": {"count": 2}, "grasps": [[1, 2, 3, 4], [5, 6, 7, 8]]}
+    (out / "header.json").write_text(json.dumps(header))
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(SweepError, match="older format icr-jax-sweep/1.*new folder"):
+        sweep.run_sweep(data.cup(), out, count=2, chunk_size=2)
+    with pytest.raises(SweepError, match="icr-jax-sweep/2"):
+        sweep.load_sweep(out)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_load_sweep_matches_compute_icr_batch(reference):
+    """Every condition's regions are compute_icr_batch's on its grasps (computed alone, with
+    their own hulls and zones)."""
     res = sweep.load_sweep(reference)
     cup = data.cup()
-    b = icr.compute_icr_batch(cup, res.grasps)
-    assert res.status.tolist() == b.status.tolist()
-    np.testing.assert_array_equal(res.sizes, b.sizes)
-    for got, want in zip(res.regions, b.regions):
-        assert all(np.array_equal(g, w) for g, w in zip(got, want))
-    np.testing.assert_array_equal(res.masks(), b.masks)
+    for c, r in zip(_conditions(), res.results):
+        b = icr.compute_icr_batch(cup, r.grasps, contact=c.contact, tws=c.tws, test=c.test)
+        assert r.status.tolist() == b.status.tolist()
+        np.testing.assert_array_equal(r.sizes, b.sizes)
+        np.testing.assert_array_equal(r.masks(), b.masks)
+        np.testing.assert_array_equal(r.insphere_radius, b.insphere_radius)
 
 
 def test_load_sweep_partial_and_foreign_files(tmp_path, reference):
     out = tmp_path / "partial"
     out.mkdir()
     for name, blob in _result_files(reference).items():
-        if name != "chunk-000002.json":
+        if name != CHUNKS[1]:
             (out / name).write_bytes(blob)
     with pytest.raises(SweepError, match="incomplete"):
         sweep.load_sweep(out)
     part = sweep.load_sweep(out, partial=True)
-    assert part.missing_chunks == [2] and part.index.tolist() == [0, 1, 2, 3, 6, 7, 8, 9, 10, 11]
-    # a chunk file of another sweep is refused by load_sweep, and recomputed by a resumed run
-    foreign = json.loads((reference / "chunk-000001.json").read_text())
-    (out / "chunk-000002.json").write_text(json.dumps(foreign))
+    assert part.missing_chunks == [(0, 1)]
+    assert part[0].index.tolist() == [0, 1, 4, 5] and part[2].index.tolist() == list(range(6))
+    # a chunk file of another chunk is refused by load_sweep, and recomputed by a resumed run
+    foreign = json.loads((reference / CHUNKS[0]).read_text())
+    (out / CHUNKS[1]).write_text(json.dumps(foreign))
     with pytest.raises(SweepError, match="does not belong"):
         sweep.load_sweep(out)
     with pytest.raises(SweepError, match="no sweep"):
@@ -168,8 +233,8 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
     s1 = sweep.run_sweep(cup, out, count=4, seed=5, chunk_size=2)
     assert s1["computed_chunks"] == 2 and s1["num_grasps"] == 4
     files = _result_files(out)
-    (out / "chunk-000001.json").unlink()
-    (out / "chunk-000000.json").write_bytes(b"garbage")        # unreadable: recomputed, not trusted
+    (out / "chunk-00-000001.json").unlink()
+    (out / "chunk-00-000000.json").write_bytes(b"garbage")        # unreadable: recomputed, not trusted
     s2 = sweep.run_sweep(cup, out, count=4, seed=5, chunk_size=2)
     assert s2["computed_chunks"] == 2 and _result_files(out) == files
     with pytest.raises(SweepError, match="count: 4 there, 5 now"):
@@ -184,58 +249,48 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
         sweep.run_sweep(cup, tmp_path / "x", count=4, chunk_size=0)
     with pytest.raises(icr.InvalidOptionError):
         sweep.run_sweep(cup, tmp_path / "y", count=4, test="fast")
+    with pytest.raises(SweepError, match="not both"):
+        sweep.run_sweep(cup, tmp_path / "z", conditions=_conditions(), count=4, test="lp")
+    with pytest.raises(SweepError, match="sweep.Condition"):
+        sweep.run_sweep(cup, tmp_path / "z", conditions=[("frictional", "lp")], count=4)
+    with pytest.raises(SweepError, match="hulls"):
+        sweep.run_sweep(cup, tmp_path / "z", count=2, hulls=[None, None])
     (tmp_path / "file").write_text("")
     with pytest.raises(SweepError, match="not a folder"):
         sweep.run_sweep(cup, tmp_path / "file", count=4)
 
 
+@pytest.mark.slow   # two sweep processes
 def test_host_devices_change_speed_not_files(reference, tmp_path):
     # three XLA CPU devices (whatever the machine's CPUs: XLA makes them anyway) against the
     # reference run with the default (one per CPU here): the same result files byte for byte
     out = tmp_path / "three"
-    r = subprocess.run(_cli(out, "--host-devices", "3"), cwd=REPO, env=_env(), capture_output=True, text=True,
-                       timeout=600)
-    assert r.returncode == 0, r.stderr
-    assert "kernels ran on 3 cpu device(s)" in r.stdout, r.stdout
-    assert _result_files(out) == _result_files(reference)
-    # an XLA_FLAGS device count set by the user is left alone
-    env = dict(_env(), XLA_FLAGS="--xla_force_host_platform_device_count=1")
-    r = subprocess.run(_cli(tmp_path / "one", "--host-devices", "2"), cwd=REPO, env=env, capture_output=True,
+    r = subprocess.run(_cli(out, "--host-devices", "3", "-q"), cwd=REPO, env=_env(), capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert "kernels ran on 1 cpu device(s)" in r.stdout, r.stdout
-    assert _result_files(tmp_path / "one") == _result_files(reference)
+    assert _result_files(out) == _result_files(reference)
     r = subprocess.run(_cli(tmp_path / "bad", "--host-devices", "0"), cwd=REPO, env=_env(), capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 2 and "--host-devices" in r.stderr
 
 
-def test_drawn_hulls_are_reused_within_the_memory_budget(tmp_path, monkeypatch):
-    """The sweep hands random_grasps' hulls to its batches up to HULL_MEMORY bytes; with the
-    budget for about one and a half chunks, the first chunk gets hulls, the rest computes its own,
-    and the files are those of a sweep that kept none."""
-    import icr_jax.batch as batch
+@pytest.mark.parametrize("mu", [0.2, 0.5])
+def test_screen_changes_no_grasp(mu):
+    """random_grasps with and without the certified separation screen: the same grasps and
+    hulls for the same random stream (Qhull alone decides every candidate without it)."""
     cup = data.cup()
-    seen = []
-    real = batch.compute_icr_batch
-
-    def spy(*a, **k):
-        seen.append([h is not None for h in k["hulls"]])
-        return real(*a, **k)
-
-    monkeypatch.setattr(batch, "compute_icr_batch", spy)
-    g, hulls = icr.random_grasps(cup, count=6, seed=7, return_hulls=True)   # the sweep's grasps
-    size = [batch._hull_bytes(h) for h in hulls]
-    monkeypatch.setattr(sweep, "HULL_MEMORY", size[0] + size[1] + size[2] // 2)
-    sweep.run_sweep(cup, tmp_path / "some", count=6, seed=7, chunk_size=2)
-    assert seen[0] == [True, True] and seen[-1] == [False, False], seen
-    monkeypatch.setattr(sweep, "HULL_MEMORY", 0)
-    seen.clear()
-    sweep.run_sweep(cup, tmp_path / "none", count=6, seed=7, chunk_size=2)
-    assert seen == [[False, False]] * 3
-    assert _result_files(tmp_path / "some") == _result_files(tmp_path / "none")
-    with pytest.raises(SweepError, match="hulls"):
-        sweep.run_sweep(cup, tmp_path / "x", count=2, hulls=hulls[:2])
+    c = icr.Frictional(mu=mu, edges=6)
+    seed = np.random.SeedSequence(9, spawn_key=(1, 2))
+    g1, h1 = icr.random_grasps(cup, c, 4, 8, seed=seed, return_hulls=True)
+    g2, h2 = icr.random_grasps(cup, c, 4, 8, seed=seed, return_hulls=True, screen=False, threads=1)
+    assert np.array_equal(g1, g2)
+    assert [h.insphere_radius for h in h1] == [h.insphere_radius for h in h2]
+    # and the screen is not idle: most candidates it sees are not force closure, it proves many
+    from icr_jax.gws import separated_from_origin
+    from icr_jax.wrenches import wrench_table
+    W = wrench_table(cup, c)
+    cands = np.stack([np.random.default_rng(0).choice(cup.num_points, 4, replace=False) for _ in range(200)])
+    assert separated_from_origin(W[cands].reshape(200, -1, W.shape[2])).sum() > 50
 
 
 # ----------------------------------------------------------------------------- determinism

@@ -1,0 +1,94 @@
+"""Sweeps on Dask (icr_jax.cluster): the same bytes as one process, and nothing lost when a
+worker dies mid-task.
+
+One LocalCluster of 2 single-threaded worker processes for the module; tiny sweeps of the cup.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+distributed = pytest.importorskip("distributed", reason="the cluster extra (pip install 'icr-jax[cluster]')")
+
+import icr_jax as icr  # noqa: E402
+from icr_jax import data, sweep  # noqa: E402
+from icr_jax.sweep_files import read_json  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.slow   # a LocalCluster's start and its workers' compiles take tens of seconds
+
+CONDS = sweep.grid([icr.Frictional(mu=0.5, edges=6)], [icr.InsphereTWS(0.75)], ["primitive", "lp"])
+KW = dict(conditions=CONDS, count=8, seed=4, chunk_size=2)
+
+
+def _result_files(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())
+            if p.is_file() and not p.name.startswith("timing-")}
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cluster") / "one"
+    sweep.run_sweep(data.cup(), out, **KW)
+    return out
+
+
+@pytest.fixture(scope="module")
+def client():
+    from icr_jax.cluster import local_client
+    os.environ["PYTHONPATH"] = str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")
+    c, cluster = local_client(2)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def test_two_workers_write_the_same_bytes(one_process, client, tmp_path):
+    out = tmp_path / "two"
+    s = sweep.run_sweep(data.cup(), out, client=client, **KW)
+    assert s["computed_chunks"] == 4
+    assert _result_files(out) == _result_files(one_process)
+    # the chunks ran on the workers, not in this process
+    pids = {int(v) for v in client.run(os.getpid).values()}
+    ran = {read_json(str(p))["pid"] for p in out.glob("timing-00-*.json")}
+    assert ran <= pids and os.getpid() not in ran
+
+
+def test_a_killed_worker_loses_nothing(one_process, client, tmp_path):
+    """SIGKILL the worker that holds a task when the first chunk comes back: the scheduler runs
+    its task again elsewhere, and the folder ends exactly as the one-process sweep's."""
+    killed = []
+
+    def kill_a_busy_worker(line):
+        if killed:
+            return
+        busy = [w for w, keys in client.processing().items() if keys]
+        if busy:
+            pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    out = tmp_path / "killed"
+    kw = dict(KW, count=12)
+    sweep.run_sweep(data.cup(), out, client=client, progress=kill_a_busy_worker, **kw)
+    assert killed, "no worker was busy when the first chunk came back"
+    ref = tmp_path / "ref12"
+    sweep.run_sweep(data.cup(), ref, **kw)
+    assert _result_files(out) == _result_files(ref)
+    assert sweep.load_sweep(out).complete
+
+
+def test_cli_workers_2_same_bytes(one_process, tmp_path):
+    """``icr-jax sweep ... --workers 2`` (a LocalCluster of its own) against the in-process sweep."""
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "icr_jax", "sweep", "cup", "--mu", "0.5", "--edges", "6", "--test", "primitive",
+           "lp", "--count", "8", "--seed", "4", "--chunk-size", "2", "--workers", "2", "--out", str(out), "-q"]
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert _result_files(out) == _result_files(one_process)
