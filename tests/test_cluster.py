@@ -92,3 +92,15 @@ def test_cli_workers_2_same_bytes(one_process, tmp_path):
     r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert _result_files(out) == _result_files(one_process)
+
+
+def test_slurm_example_builds_its_job_script():
+    """The README's dask-jobqueue example: the job script it would submit (no queue here)."""
+    jq = pytest.importorskip("dask_jobqueue", reason="dask-jobqueue (in the cluster extra)")
+    with jq.SLURMCluster(cores=1, processes=1, memory="4GB", walltime="02:00:00", queue="normal",
+                         job_script_prologue=["source ~/venv/bin/activate"]) as cluster:
+        script = cluster.job_script()
+    for line in ("#SBATCH -p normal", "#SBATCH -n 1", "#SBATCH --cpus-per-task=1", "#SBATCH --mem=4G",
+                 "#SBATCH -t 02:00:00", "source ~/venv/bin/activate"):
+        assert line in script, script
+    assert "distributed.cli.dask_worker" in script and "--nthreads 1" in script
