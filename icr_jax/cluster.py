@@ -71,6 +71,7 @@ def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: d
     sid = sweep_id(arguments)
     name = plugin_name(sid)
     client.register_plugin(SweepWorker(obj, conditions, arguments, batch_kwargs, zone_rows, cache_dir), name=name)
+    futures = []
     try:
         futures = [client.submit(compute_chunk, sid, g, k, key=f"icr_jax-chunk-{sid[:12]}-{g:02d}-{k:06d}",
                                  retries=retries) for g, k in todo]
@@ -79,6 +80,7 @@ def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: d
             fut.release()
     finally:
         try:
+            client.cancel([f for f in futures if not f.done()])   # the driver stopped early
             client.unregister_worker_plugin(name)
         except Exception:  # pragma: no cover - the cluster may be gone; its workers take the plugin along
             pass

@@ -194,32 +194,58 @@ class ChunkRunner:
             self._pool.shutdown(wait=False)
             self._pool = None
 
-    def run(self, g: int, k: int):
+    def draw(self, g: int, k: int):
+        """Chunk k of group g's grasps (B, N), their hulls and the seconds taken."""
         from concurrent.futures import ThreadPoolExecutor
         from .sampling import random_grasps
 
         a = self.args
-        contact, idx = self.groups[g]
-        start = k * a["chunk_size"]
-        n = min(a["chunk_size"], a["count"] - start)
+        contact = self.groups[g][0]
+        n = min(a["chunk_size"], a["count"] - k * a["chunk_size"])
         if self._pool is None and self._threads > 1:
             self._pool = ThreadPoolExecutor(self._threads, thread_name_prefix="icr_jax-sweep")
         t0 = time.perf_counter()
         grasps, hulls = random_grasps(self.obj, contact, n_fingers=a["fingers"], count=n,
                                       seed=chunk_seed(a["seed"], contact, k), return_hulls=True,
                                       threads=self._threads, pool=self._pool)
-        t_draw = time.perf_counter() - t0
-        batches, t_zones = compute_regions(self.obj, grasps, hulls, [self.conditions[i] for i in idx], a["dtype"],
-                                           self.batch_kwargs, self.zone_rows)
+        return grasps, hulls, time.perf_counter() - t0
+
+    def finish(self, g: int, k: int, drawn):
+        """The chunk file's bytes and the timing of chunk k of group g, from its ``draw``."""
+        grasps, hulls, t_draw = drawn
+        contact, idx = self.groups[g]
+        start, n = k * self.args["chunk_size"], len(grasps)
+        t0 = time.perf_counter()
+        batches, t_zones = compute_regions(self.obj, grasps, hulls, [self.conditions[i] for i in idx],
+                                           self.args["dtype"], self.batch_kwargs, self.zone_rows)
         records = [_record(ci, start + i, b, i) for ci, b in zip(idx, batches) for i in range(n)]
         payload = {"format": FORMAT, "sweep": self.sweep_id, "group": g, "chunk": k, "start": start, "count": n,
                    "contact": contact.describe(), "grasps": [[int(x) for x in row] for row in grasps],
                    "results": records}
-        timing = {"group": g, "chunk": k, "draw": t_draw, "zones": t_zones, "seconds": time.perf_counter() - t0,
+        timing = {"group": g, "chunk": k, "draw": t_draw, "zones": t_zones,
+                  "seconds": t_draw + time.perf_counter() - t0,
                   "regions": [{"condition": ci, "total": float(b.timing_s["total"]),
                                "compile": float(b.timing_s["compile"])} for ci, b in zip(idx, batches)],
                   "pid": os.getpid()}
         return canonical_json(payload, pretty=True).encode(), timing
+
+    def run(self, g: int, k: int):
+        """``finish(g, k, draw(g, k))``."""
+        return self.finish(g, k, self.draw(g, k))
+
+    def run_all(self, todo):
+        """(g, k, bytes, timing) of every chunk of ``todo`` in order, each chunk's grasps drawn in a
+        background thread while the previous chunk's regions are computed (Qhull beside the
+        kernels, which leave cores idle between calls)."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        todo = list(todo)
+        with ThreadPoolExecutor(1, thread_name_prefix="icr_jax-sweep-draw") as bg:
+            ahead = bg.submit(self.draw, *todo[0]) if todo else None
+            for i, (g, k) in enumerate(todo):
+                drawn = ahead.result()
+                ahead = bg.submit(self.draw, *todo[i + 1]) if i + 1 < len(todo) else None
+                yield (g, k) + self.finish(g, k, drawn)
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -323,14 +349,17 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     t_all = time.perf_counter()
     if client is None:
         runner = ChunkRunner(obj, conditions, args, batch_kwargs, zone_rows)
-        results = ((g, k) + runner.run(g, k) for g, k in todo)
+        results = runner.run_all(todo)
     else:
         from .cluster import run_chunks
         runner = None
         results = run_chunks(client, obj, conditions, args, batch_kwargs, todo, zone_rows=zone_rows)
-    _drive(out, results, len(tasks), len(todo), say, bar)
-    if runner is not None:
-        runner.close()
+    try:
+        _drive(out, results, len(tasks), len(todo), say, bar)
+    finally:
+        results.close()   # stops the drawing ahead (or the Dask tasks) if the driver stopped early
+        if runner is not None:
+            runner.close()
     summary = summary_of(load_sweep(out), n_chunks)
     atomic_write(os.path.join(out, SUMMARY), canonical_json(summary, pretty=True).encode())
     done = len(todo)
