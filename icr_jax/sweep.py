@@ -131,18 +131,13 @@ def compute_regions(obj, grasps, hulls, conds, dtype, batch_kwargs, zone_rows=No
     spent building shared zones) on ``grasps`` (B, N) of one contact model, with their ``hulls``.
 
     Zones are built once per TWS that several tests share (``prepared=``), else the hulls are
-    handed over (``hulls=``).  ``zone_rows``: None (compute_icr_batch's capacity buckets), an
-    integer (its ``min_zone_rows``) or "chunk" (the largest need of these grasps, rounded up by
-    :func:`ladder_rows`, so that the chunks share few kernel shapes).  Speed only.
+    handed over (``hulls=``).  ``zone_rows``: None (compute_icr_batch's capacity buckets) or an
+    integer (its ``min_zone_rows``).  Speed only.
     """
     from .batch import compute_icr_batch, prepare_batch
-    from .zones import rows_needed
 
     kw = dict(batch_kwargs)
-    if zone_rows == "chunk":
-        need = max((rows_needed(h) for h in hulls if h is not None), default=1)
-        kw["min_zone_rows"] = ladder_rows(need)
-    elif zone_rows is not None:
+    if zone_rows is not None:
         kw["min_zone_rows"] = zone_rows
     out, prepared, t_zones = [], {}, 0.0
     for c in conds:
@@ -184,6 +179,7 @@ class ChunkRunner:
         from .sampling import thread_count
         self.obj, self.conditions, self.args, self.batch_kwargs = obj, list(conditions), arguments, batch_kwargs
         self.zone_rows = zone_rows
+        self._rows = {}   # cone columns -> the zone rows of this process's kernels so far
         self.groups = _groups(self.conditions)
         self.sweep_id = sweep_id(arguments)
         self._threads = thread_count(batch_kwargs.get("threads"))
@@ -217,7 +213,7 @@ class ChunkRunner:
         start, n = k * self.args["chunk_size"], len(grasps)
         t0 = time.perf_counter()
         batches, t_zones = compute_regions(self.obj, grasps, hulls, [self.conditions[i] for i in idx],
-                                           self.args["dtype"], self.batch_kwargs, self.zone_rows)
+                                           self.args["dtype"], self.batch_kwargs, self._zone_rows(contact, hulls))
         records = [_record(ci, start + i, b, i) for ci, b in zip(idx, batches) for i in range(n)]
         payload = {"format": FORMAT, "sweep": self.sweep_id, "group": g, "chunk": k, "start": start, "count": n,
                    "contact": contact.describe(), "grasps": [[int(x) for x in row] for row in grasps],
@@ -228,6 +224,19 @@ class ChunkRunner:
                                "compile": float(b.timing_s["compile"])} for ci, b in zip(idx, batches)],
                   "pid": os.getpid()}
         return canonical_json(payload, pretty=True).encode(), timing
+
+    def _zone_rows(self, contact, hulls):
+        """``zone_rows`` as given, or for "chunk": the largest need of the chunk's grasps rounded up
+        by :func:`ladder_rows`, and never below what this process's earlier chunks with as many
+        cone columns used (the kernels depend on the columns and the rows, not on mu), so that
+        they share one compiled kernel per test.  Speed only: the regions do not depend on it."""
+        from .zones import rows_needed
+        if self.zone_rows != "chunk":
+            return self.zone_rows
+        need = max((rows_needed(h) for h in hulls if h is not None), default=1)
+        key = contact.num_columns()
+        self._rows[key] = max(ladder_rows(need), self._rows.get(key, 0))
+        return self._rows[key]
 
     def run(self, g: int, k: int):
         """``finish(g, k, draw(g, k))``."""
