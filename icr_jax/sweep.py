@@ -53,11 +53,10 @@ __all__ = ["run_sweep", "load_sweep", "Condition", "grid", "chunk_seed", "ChunkR
            "SweepResults", "sweep_arguments", "FORMAT", "object_fingerprint"]
 
 
-
 def ladder_rows(need: int) -> int:
-    """The smallest of 64, 96, 128, 192, 256, 384, ... (2^j and 1.5 x 2^j) >= ``need``:
-    chunks of one contact model then share one or two kernel shapes (a new one compiles in
-    seconds), at most 1.5x the rows they need (kernel time is about linear in the rows)."""
+    """The smallest of 64, 96, 128, 192, 256, 384, ... (2^j and 1.5 x 2^j) >= ``need``: few
+    kernel shapes for the chunks (a new one compiles in seconds), at most 1.5x the rows they
+    need (kernel time is about linear in the rows)."""
     v = 64
     while True:
         for r in (v, v * 3 // 2):
