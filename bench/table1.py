@@ -145,12 +145,14 @@ def cell_figures(r, ci, group_timings, n):
     both tests) counted in full in each test; max = the largest per-chunk average over the
     chunks that compiled nothing."""
     tot = comp = 0.0
-    per_sub = []
+    per_sub, lp, host = [], 0, 0
     for t in group_timings:
         reg = next(x for x in t["regions"] if x["condition"] == ci)
         size = t["size"]
         tot += reg["total"] + t["zones"]
         comp += reg["compile"]
+        lp += reg["lp_solves"]
+        host += reg["host_decisions"]
         if reg["compile"] == 0.0:
             per_sub.append((reg["total"] + t["zones"]) / size)
     ok = r.status == 0
@@ -160,8 +162,7 @@ def cell_figures(r, ci, group_timings, n):
             "ok": int(ok.sum()), "not_ok": int((~ok).sum()),
             "mean_s": tot / n, "mean_s_excl_compile": (tot - comp) / n, "compile_s": comp, "total_s": tot,
             "max_sub_batch_s_per_grasp": max(per_sub) if per_sub else math.nan,
-            "sub_batches_timed_for_max": len(per_sub), "lp_solves": int(r.lp_solves.sum()),
-            "host_decisions": int(r.host_decisions.sum())}
+            "sub_batches_timed_for_max": len(per_sub), "lp_solves": lp, "host_decisions": host}
 
 
 def run_variant(obj, centre, count, sub, tests, log, save, out, folder):

@@ -158,8 +158,7 @@ def _record(ci: int, index: int, b, i: int) -> dict:
             "regions": [[int(v) for v in np.flatnonzero(m)] for m in b.masks[i]],
             "sizes": [int(x) for x in b.sizes[i]],
             "insphere_radius": _num(b.insphere_radius[i]), "tws_radius": _num(b.tws_radius[i]),
-            "qhull_options": b.qhull_options[i], "host_decisions": int(b.host_decisions[i]),
-            "lp_solves": int(b.lp_solves[i])}
+            "qhull_options": b.qhull_options[i]}
 
 
 def _num(x) -> Optional[float]:
@@ -219,8 +218,12 @@ class ChunkRunner:
                    "results": records}
         timing = {"group": g, "chunk": k, "draw": t_draw, "zones": t_zones,
                   "seconds": t_draw + time.perf_counter() - t0,
+                  # how the regions were decided, not what they are: the float32 device values near
+                  # zero, re-decided on the host, depend on the kernel's shape and batch
                   "regions": [{"condition": ci, "total": float(b.timing_s["total"]),
-                               "compile": float(b.timing_s["compile"])} for ci, b in zip(idx, batches)],
+                               "compile": float(b.timing_s["compile"]),
+                               "host_decisions": int(b.host_decisions.sum()), "lp_solves": int(b.lp_solves.sum())}
+                              for ci, b in zip(idx, batches)],
                   "pid": os.getpid()}
         return canonical_json(payload, pretty=True).encode(), timing
 

@@ -153,7 +153,8 @@ class SweepResult(NamedTuple):
       index: (B,) grasp indices present (all of 0..count-1 unless partial).
       grasps: (B, N) int64.  status: (B,) int8 :class:`Status` codes.  sizes: (B, N) int64.
       insphere_radius, tws_radius: (B,) float (nan where none).
-      messages, qhull_options: lists of B strings.  host_decisions, lp_solves: (B,) int64.
+      messages, qhull_options: lists of B strings.  (The host re-decisions and LP solves, which
+      depend on the kernel shapes a process used, are in the chunks' timing files.)
       records: the raw per-grasp records, in index order.  num_vertices: S.
     """
 
@@ -166,8 +167,6 @@ class SweepResult(NamedTuple):
     tws_radius: np.ndarray
     messages: list
     qhull_options: list
-    host_decisions: np.ndarray
-    lp_solves: np.ndarray
     records: list
     num_vertices: int
 
@@ -230,8 +229,6 @@ def _result_of(cond: dict, records: list, grasps: dict, N: int, S: int) -> Sweep
         insphere_radius=np.array([nan if r["insphere_radius"] is None else r["insphere_radius"] for r in records]),
         tws_radius=np.array([nan if r["tws_radius"] is None else r["tws_radius"] for r in records]),
         messages=[r["message"] for r in records], qhull_options=[r["qhull_options"] for r in records],
-        host_decisions=np.array([r["host_decisions"] for r in records], dtype=np.int64),
-        lp_solves=np.array([r["lp_solves"] for r in records], dtype=np.int64),
         records=records, num_vertices=S)
 
 

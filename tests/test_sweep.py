@@ -325,3 +325,19 @@ def test_float32_and_float64_give_the_same_regions(model, test, shared):
     assert r32.status.tolist() == r64.status.tolist() == [0, 0, 0]
     np.testing.assert_array_equal(r32.masks, r64.masks, err_msg=f"{model} {test}")
     assert r32.sizes.min() >= 1
+
+
+@pytest.mark.slow   # three kernel shapes to compile
+def test_kernel_shapes_change_no_byte(tmp_path):
+    """The zone capacity of the kernels (``zone_rows``: buckets, the chunk ladder, a fixed value)
+    changes how the float32 values near zero fall, so which vertices the host re-decides, but
+    no byte of the result files: those counters go to the timing files."""
+    cup = data.cup()
+    kw = dict(conditions=sweep.grid([icr.Frictional(mu=0.5, edges=6)], [icr.InsphereTWS(0.75)], ["lp"]),
+              count=4, seed=2, chunk_size=2)
+    for name, rows in (("buckets", None), ("ladder", "chunk"), ("wide", 512)):
+        sweep.run_sweep(cup, tmp_path / name, zone_rows=rows, **kw)
+    ref = _result_files(tmp_path / "buckets")
+    assert _result_files(tmp_path / "ladder") == ref and _result_files(tmp_path / "wide") == ref
+    t = json.loads((tmp_path / "wide" / "timing-00-000000.json").read_text())
+    assert {"host_decisions", "lp_solves"} <= set(t["regions"][0])
