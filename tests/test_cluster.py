@@ -98,7 +98,8 @@ def test_slurm_example_builds_its_job_script():
     """The README's dask-jobqueue example: the job script it would submit (no queue here)."""
     jq = pytest.importorskip("dask_jobqueue", reason="dask-jobqueue (in the cluster extra)")
     with jq.SLURMCluster(cores=1, processes=1, memory="4GB", walltime="02:00:00", queue="normal",
-                         job_script_prologue=["source ~/venv/bin/activate"]) as cluster:
+                         job_script_prologue=["source ~/venv/bin/activate"],
+                         scheduler_options={"dashboard_address": ":0"}) as cluster:
         script = cluster.job_script()
     for line in ("#SBATCH -p normal", "#SBATCH -n 1", "#SBATCH --cpus-per-task=1", "#SBATCH --mem=4G",
                  "#SBATCH -t 02:00:00", "source ~/venv/bin/activate"):
