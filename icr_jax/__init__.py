@@ -7,7 +7,7 @@ from . import xla_flags as _xla_flags
 
 _xla_flags.request()  # before anything starts JAX
 
-from .batch import BatchResult, compute_icr_batch, random_grasps
+from .batch import BatchResult, compute_icr_batch
 from .cache import enable_compilation_cache
 from .engine import Engine, EngineCache
 from .contact import Frictional, Frictionless, SoftFinger
@@ -21,6 +21,7 @@ from .mesh import GraspObject, from_arrays, from_trimesh, load_object
 from .planar import ellipse, planar_object
 from .refine import refine
 from .result import ICRResult, Status
+from .sampling import random_grasps
 from .task import minkowski_tws, ows_tws
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS
 from .wrenches import primitive_wrenches

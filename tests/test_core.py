@@ -382,7 +382,7 @@ def test_random_grasps_deterministic_and_force_closure():
 
 
 def test_random_grasps_hull_memory_keeps_a_prefix():
-    from icr_jax.batch import _hull_bytes
+    from icr_jax.sampling import hull_bytes as _hull_bytes
     obj = icr_obj("sphere")
     c = icr.Frictional(0.5, 6)
     g, hulls = icr.random_grasps(obj, c, 4, 6, seed=3, return_hulls=True)
