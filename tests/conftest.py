@@ -1,10 +1,11 @@
 """Shared test configuration.
 
+* ``icr_jax.use_native_loops()`` before JAX starts (the native growth kernel is tested).
 * float64 for the whole test session (``jax_enable_x64`` is set before anything imports JAX
   computations; the float32 path is tested in a subprocess, see test_properties.py).
-* The shared data folder (models, reference results): ``$ICR_SHARED``, else
-  ``<repo>/../shared``.  Tests that need it FAIL when it is missing, unless
-  ``ICR_ALLOW_MISSING_SHARED=1``, in which case they are skipped.
+* The reference data (icrcpp's meshes and results, see tests/data/README.md) lives in
+  ``tests/data/`` (``models/*.obj``, ``ref/*.json``).  ``$ICR_SHARED`` may name another folder
+  laid out the same way; tests that need the data fail with a clear message if it is missing.
 * Cached loaders of the models for icr_jax and for the independent reference
   (tests/reference.py), and converters from one neutral case description to both
   libraries' contact / TWS objects.
@@ -18,6 +19,12 @@ from pathlib import Path
 
 import tempfile
 
+TESTS_DIR = Path(__file__).resolve().parent
+REPO = TESTS_DIR.parent
+for p in (str(REPO), str(TESTS_DIR)):
+    if p not in sys.path:
+        sys.path.insert(0, p)
+
 # One persistent compilation cache for the session, inherited by the subprocesses and notebook
 # kernels that tests start, so each kernel shape compiles once per test run (set before jax loads).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="icr-jax-test-cache-"))
@@ -29,36 +36,36 @@ jax.config.update("jax_enable_x64", True)
 # jaxlib 0.10.2 rejects CPU cache entries on reload anyway, jax-ml/jax#38445).
 jax.config.update("jax_enable_compilation_cache", False)
 
+from icr_jax.xla_flags import use_native_loops  # noqa: E402
+
+# the tests run as the command line and the notebooks do: XLA's native-loop option in force
+# (asked for before anything starts JAX's backends), so the native growth kernel is exercised
+use_native_loops()
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-
-TESTS_DIR = Path(__file__).resolve().parent
-REPO = TESTS_DIR.parent
-for p in (str(REPO), str(TESTS_DIR)):
-    if p not in sys.path:
-        sys.path.insert(0, p)
 
 import reference as ref  # noqa: E402
 
 MODELS = ("cup", "Fish_5k", "sphere")
 
 
+DATA = TESTS_DIR / "data"
+
+
 def shared_path() -> Path:
+    """The folder holding ``models/`` and ``ref/``: ``$ICR_SHARED`` if set, else tests/data."""
     env = os.environ.get("ICR_SHARED")
-    return Path(env).resolve() if env else (REPO.parent / "shared").resolve()
+    return Path(env).resolve() if env else DATA
 
 
 def require_shared() -> Path:
-    """The shared folder, or fail (skip with ICR_ALLOW_MISSING_SHARED=1) with a clear message."""
+    """The data folder, or fail with a message naming what is missing."""
     p = shared_path()
     if (p / "models").is_dir() and (p / "ref").is_dir():
         return p
-    msg = (f"shared data folder not found at {p} (needs models/ and ref/). Set ICR_SHARED to the "
-           f"folder holding models/*.obj and ref/*.json, or ICR_ALLOW_MISSING_SHARED=1 to skip "
-           f"the tests that need it.")
-    if os.environ.get("ICR_ALLOW_MISSING_SHARED") == "1":
-        pytest.skip(msg)
-    pytest.fail(msg, pytrace=False)
+    pytest.fail(f"test data folder {p} lacks models/ or ref/ (ICR_SHARED, if set, must name a "
+                f"folder laid out like tests/data/)", pytrace=False)
 
 
 @pytest.fixture(scope="session")

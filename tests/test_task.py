@@ -1,6 +1,5 @@
 """Task wrench spaces from the object (OWS_D, gravity, Minkowski sums) and the paper's Sec. IV-B
 example (Krug et al. 2010: cup, primitive test, mu = 0.8, L = 8, F_G = 10, F_D = 0.6, F_grav = 1.5)."""
-import os
 import time
 import warnings
 
@@ -18,8 +17,8 @@ from icr_jax.errors import InvalidTaskError  # noqa: E402
 from icr_jax.task import best_containing_grasp, hull_vertices  # noqa: E402
 from icr_jax.tws import epsilon  # noqa: E402
 
-MODELS = os.environ.get("ICR_MODELS", "/work/shared/models")
-CUP = os.path.join(MODELS, "cup.obj")
+from conftest import model_path  # noqa: E402
+
 # The Sec. IV-B grasp: best_containing_grasp(cup, contact, tws, candidates=1000, seed=0), i.e. among
 # the first 1000 random 4-vertex grasps (seed 0) that are force closure and contain the TWS, the one
 # with the largest margin min_h (b_h - eps_h); it is candidate 299 (100 of the 1000 contain the TWS).
@@ -37,9 +36,7 @@ def ellipsoid():
 
 @pytest.fixture(scope="module")
 def cup():
-    if not os.path.exists(CUP):
-        pytest.skip("cup.obj not available")
-    return icr.load_object(CUP, center="mass")
+    return icr.load_object(model_path("cup"), center="mass")
 
 
 @pytest.fixture(scope="module")
