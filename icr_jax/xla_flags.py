@@ -1,30 +1,36 @@
-"""XLA CPU settings icr_jax asks for before JAX starts, and whether they took effect.
+"""The XLA CPU option that lets the native growth kernel run fast, and whether it is in force.
 
-``request()`` (called when icr_jax is imported) adds to ``XLA_FLAGS``::
+XLA's CPU compiler runs a while loop's body operation by operation unless the loop touches
+less than about 1 kB, in which case it compiles the whole loop into one native function.  The
+option ::
 
     --xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=2000000000
 
-if JAX's backends are not initialised yet and the variable does not already set that option.
-XLA's CPU compiler then compiles any while loop that holds no scatter, sort, custom call or
-library-fused product into a single native function, instead of running its body operation by
-operation (its default applies this only to loops touching under about 1 kB).  icr_jax's
-sequential growth kernel (growth.grow_native) is written for it: on 64 cup grasps (measured at
-c405541, before the kernel's later speed-ups) it took 0.33-0.49 ms of CPU per grasp with it,
-0.71-0.73 ms without it, and the lane kernel 0.94-1.18 ms; "auto" uses it only with the option.  The option is process-wide: other JAX code
-in the process gets the same treatment of its loops (it is what XLA's previous CPU runtime did
-for every loop).  Set ``ICR_JAX_NATIVE_LOOPS=0`` before importing icr_jax to leave XLA_FLAGS
-alone (the lane kernel is then used), or import icr_jax after JAX has started to the same effect.
+raises that limit, so that every loop without a scatter, sort, custom call or library-fused
+product is compiled natively.  icr_jax's sequential growth kernel (``growth.grow_native``) is
+written for it; without the option the lane kernel (``growth.grow_many``) is faster and the
+``"auto"`` kernel choice uses that instead.  bench/native_option.py measures both kernels
+with and without the option.
 
-``native_loops()`` checks, once per process, whether the CPU backend really compiles loops
-natively (a small probe loop, compiled and inspected), so the kernel choice never rests on the
-flag's text alone.
+The option is process-wide (every JAX loop in the process is compiled that way) and XLA reads
+it once, when JAX initialises its backends.  So icr_jax never sets it on import; a program
+asks for it explicitly, first thing::
+
+    import icr_jax
+    icr_jax.use_native_loops()      # before any JAX computation
+
+The ``icr-jax`` command line, the bench scripts and the notebooks do so.
+:func:`native_loops` answers whether the option is really in force: it compiles a small
+probe loop and inspects the result, so the kernel choice never rests on the flag's text.
+``ICR_JAX_NATIVE_LOOPS=0`` in the environment makes it answer False (the lane kernel).
 """
 from __future__ import annotations
 
 import os
+import warnings
 from functools import lru_cache
 
-__all__ = ["OPTION", "request", "native_loops"]
+__all__ = ["OPTION", "THRESHOLD", "use_native_loops", "native_loops"]
 
 OPTION = "xla_cpu_small_while_loop_byte_threshold"
 THRESHOLD = 2_000_000_000
@@ -40,13 +46,8 @@ def _backends_started() -> bool:
         return True
 
 
-def request() -> bool:
-    """Add the option to XLA_FLAGS if that can still take effect; True if XLA_FLAGS was changed."""
-    if os.environ.get("ICR_JAX_NATIVE_LOOPS", "1") == "0" or _backends_started():
-        return False
-    flags = os.environ.get("XLA_FLAGS", "")
-    if OPTION in flags:
-        return False
+def _with_option(flags: str) -> str:
+    """``flags`` with the option added (merged into an existing backend-options flag)."""
     entry = f"{OPTION}={THRESHOLD}"
     parts = flags.split()
     for i, p in enumerate(parts):
@@ -55,13 +56,39 @@ def request() -> bool:
             break
     else:
         parts.append(_EXTRA + entry)
-    os.environ["XLA_FLAGS"] = " ".join(parts)
+    return " ".join(parts)
+
+
+def use_native_loops() -> bool:
+    """Ask XLA to compile icr_jax's growth loop natively; call it before JAX starts.
+
+    Adds the option to ``os.environ["XLA_FLAGS"]`` (merged into an existing
+    ``--xla_backend_extra_options``).  A value the user already gave for the option is kept
+    as it is.  Returns True if ``XLA_FLAGS`` now names the option.
+
+    Warns (RuntimeWarning) and changes nothing if JAX's backends have already started without
+    the option: XLA reads its flags only once, so the option could not take effect, and the
+    lane kernel is used instead.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if OPTION in flags:
+        return True
+    if _backends_started():
+        warnings.warn("icr_jax.use_native_loops() was called after JAX started its backends, "
+                      "so XLA's loop option cannot take effect in this process; call it before "
+                      "the first JAX computation (the lane kernel is used meanwhile)",
+                      RuntimeWarning, stacklevel=2)
+        return False
+    os.environ["XLA_FLAGS"] = _with_option(flags)
     return True
 
 
 @lru_cache(maxsize=None)
 def native_loops(backend: str = "cpu") -> bool:
-    """Whether ``backend`` compiles a small probe while loop into one native call."""
+    """Whether ``backend`` compiles a small probe while loop into one native call.
+
+    The answer is fixed once JAX has started (XLA reads its flags once), hence cached.
+    """
     if os.environ.get("ICR_JAX_NATIVE_LOOPS", "1") == "0":
         return False
     import jax

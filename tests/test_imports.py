@@ -1,0 +1,135 @@
+"""What ``import icr_jax`` does and exposes.
+
+* No side effects: in a fresh interpreter, importing icr_jax leaves ``os.environ`` (XLA_FLAGS
+  included) and every JAX configuration value as they were.
+* ``use_native_loops()`` is the explicit way to XLA's loop option: before JAX starts it adds the
+  option (merged into existing backend options, a user's own value kept) and the probe
+  ``native_loops()`` then says the option is in force; after JAX has started it warns and
+  changes nothing.
+* Submodules load lazily (``icr.data.cup()`` after ``import icr_jax as icr``); ``__all__``
+  names exactly the public objects the package holds.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+import icr_jax as icr
+from icr_jax import xla_flags
+
+REPO = Path(__file__).resolve().parent.parent
+
+SNAPSHOT = """
+import json, os, sys
+import jax
+def config():
+    out = {}
+    for k in sorted(jax.config.values):
+        v = jax.config.values[k]
+        out[k] = repr(getattr(v, "value", v))
+    return out
+env0, cfg0 = dict(os.environ), config()
+import icr_jax
+env1, cfg1 = dict(os.environ), config()
+modules = sorted(m for m in sys.modules if m.startswith("icr_jax"))
+cup = icr_jax.data.cup()                   # a submodule the package did not import
+print(json.dumps({"env": [env0, env1], "cfg": [cfg0, cfg1], "modules": modules,
+                  "cup": [cup.num_points, len(icr_jax.data.CUP_GRASP)],
+                  "native": icr_jax.native_loops()}))
+"""
+
+
+def _python(code: str, **env_extra: str) -> str:
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(env_extra)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("xla_flags_env", [
+    None, pytest.param("--xla_force_host_platform_device_count=2", marks=pytest.mark.slow)])
+def test_import_changes_no_environment_variable_and_no_jax_setting(xla_flags_env):
+    extra = {} if xla_flags_env is None else {"XLA_FLAGS": xla_flags_env}
+    out = json.loads(_python(SNAPSHOT, **extra))
+    before, after = out["env"]
+    assert after == before
+    assert after.get("XLA_FLAGS") == xla_flags_env
+    assert out["cfg"][1] == out["cfg"][0]
+    assert len(out["cfg"][0]) > 20                         # the snapshot really saw JAX's settings
+    assert "icr_jax.batch" in out["modules"]               # ... after a real import of the package
+    # icr.data loads on first access; without use_native_loops() the option is not in force
+    assert "icr_jax.data" not in out["modules"] and out["cup"] == [2911, 4]
+    assert out["native"] is False
+
+
+NATIVE = ("import os, warnings, icr_jax; warnings.simplefilter('error'); "
+          "asked = icr_jax.use_native_loops(); "
+          "print(repr((asked, os.environ.get('XLA_FLAGS'), icr_jax.native_loops())))")
+
+
+def test_use_native_loops_before_jax_starts():
+    asked, flags, native = eval(_python(NATIVE))
+    assert asked is True and native is True
+    assert flags == f"--xla_backend_extra_options={xla_flags.OPTION}={xla_flags.THRESHOLD}"
+
+
+@pytest.mark.slow
+def test_use_native_loops_merges_and_keeps_a_users_value():
+    given = "--xla_backend_extra_options=xla_cpu_fold_all_constants=1 --xla_force_host_platform_device_count=2"
+    _, flags, native = eval(_python(NATIVE, XLA_FLAGS=given))
+    assert flags == (f"--xla_backend_extra_options=xla_cpu_fold_all_constants=1,{xla_flags.OPTION}="
+                     f"{xla_flags.THRESHOLD} --xla_force_host_platform_device_count=2")
+    assert native is True
+    own = f"--xla_backend_extra_options={xla_flags.OPTION}=100"
+    asked, flags, native = eval(_python(NATIVE, XLA_FLAGS=own))
+    assert asked is True and flags == own
+    assert native is False              # 100 bytes: loops of real size are not compiled natively
+
+
+@pytest.mark.slow
+def test_use_native_loops_after_jax_started_warns_and_changes_nothing():
+    code = ("import os, warnings, jax.numpy as jnp; jnp.zeros(1).block_until_ready(); import icr_jax\n"
+            "with warnings.catch_warnings(record=True) as w:\n"
+            "    warnings.simplefilter('always'); asked = icr_jax.use_native_loops()\n"
+            "print(repr((asked, os.environ.get('XLA_FLAGS'), [str(x.message) for x in w], "
+            "icr_jax.native_loops())))")
+    asked, flags, messages, native = eval(_python(code))
+    assert asked is False and flags is None and native is False
+    assert len(messages) == 1 and "before the first JAX computation" in messages[0]
+
+
+@pytest.mark.parametrize("name", ["data", "analysis", "plot", "sweep", "batch", "mesh"])
+def test_submodules_are_attributes(name):
+    mod = getattr(icr, name)
+    assert isinstance(mod, types.ModuleType) and mod.__name__ == f"icr_jax.{name}"
+    assert name in dir(icr)
+
+
+def test_unknown_attribute_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="no_such_thing"):
+        icr.no_such_thing  # noqa: B018
+    assert not hasattr(icr, "_private_module")
+
+
+def test_all_matches_the_public_names():
+    for name in icr.__all__:
+        assert hasattr(icr, name), name
+    assert len(set(icr.__all__)) == len(icr.__all__)
+    public = {k for k, v in vars(icr).items()
+              if not k.startswith("_") and not isinstance(v, types.ModuleType)}
+    assert public - set(icr.__all__) == set()
+    assert issubclass(icr.SweepError, icr.ICRError)
+    from icr_jax import errors
+    exported_errors = {n for n in icr.__all__ if n.endswith("Error")}
+    defined = {n for n, v in vars(errors).items() if isinstance(v, type) and issubclass(v, Exception)
+               and v.__module__ == errors.__name__}
+    assert exported_errors == defined
