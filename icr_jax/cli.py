@@ -489,6 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``icr-jax``; returns the exit status (argparse exits 2 on usage errors)."""
+    from .xla_flags import use_native_loops; use_native_loops()  # noqa: E702 - before JAX starts
     parser = build_parser()
     args = parser.parse_args(argv)
     from .errors import ICRError

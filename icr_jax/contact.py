@@ -9,7 +9,9 @@ cone's columns in the order the reference library uses:
 * ``SoftFinger``: the frictional columns, then (0, 0, F) with torsion +mu_t F and -mu_t F
   about the normal.
 
-Every column has norm F (the edges are not (1, mu) vectors).
+Every column has norm F (the edges are not (1, mu) vectors).  A planar (dim 2) frictional cone
+has exactly two edges, n -/+ mu t, whatever ``edges`` says; ``edges=2`` is accepted for it and
+refused (InvalidContactError) only when a 3-D cone is built from it.
 """
 from __future__ import annotations
 
@@ -84,7 +86,8 @@ class Frictional:
 
     Args:
       mu: friction coefficient (>= 0; mu = 0 gives L copies of the normal force).
-      edges: L, number of cone edges (>= 3 in 3-D; planar cones always have 2).
+      edges: L, number of cone edges, 2..MAX_EDGES.  A 3-D cone needs L >= 3 (checked when its
+        columns are built); planar cones always have 2, so ``edges`` is ignored there.
       force: F, the magnitude of every column.
       centre_wrench: prepend the centre column (0, 0, F), as the reference library does.
     """
@@ -98,8 +101,9 @@ class Frictional:
         _set(self, "mu", _check_mu("mu", self.mu))
         _set(self, "force", _check_force(self.force))
         e = self.edges
-        if isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, np.integer)) or not 3 <= e <= MAX_EDGES:
-            raise InvalidContactError(f"edges must be an integer in 3..{MAX_EDGES}, got {e!r}")
+        if isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, np.integer)) or not 2 <= e <= MAX_EDGES:
+            raise InvalidContactError(f"edges must be an integer in 2..{MAX_EDGES} (>= 3 for a 3-D "
+                                      f"object), got {e!r}")
         _set(self, "edges", int(e))
         if not isinstance(self.centre_wrench, (bool, np.bool_)):
             raise InvalidContactError(f"centre_wrench must be True or False, got {self.centre_wrench!r}")
@@ -110,7 +114,13 @@ class Frictional:
         return "frictional"
 
     def num_columns(self, dim: int = 3) -> int:
-        return (2 if dim == 2 else int(self.edges)) + int(self.centre_wrench)
+        return (2 if dim == 2 else self._edges_3d()) + int(self.centre_wrench)
+
+    def _edges_3d(self) -> int:
+        if self.edges < 3:
+            raise InvalidContactError(f"edges={self.edges} describes a planar cone; a 3-D friction "
+                                      f"cone needs edges >= 3")
+        return int(self.edges)
 
     def _force_columns(self, dim):
         F, a = float(self.force), math.atan(self.mu)
@@ -120,7 +130,7 @@ class Frictional:
             # n -/+ mu t, normalised to F; ordered as the 3-D edges at t = -pi, 0
             cols += [[-F * math.sin(a), F * math.cos(a)], [F * math.sin(a), F * math.cos(a)]]
             return np.array(cols)
-        L = int(self.edges)
+        L = self._edges_3d()
         th = -np.pi + 2.0 * np.pi * np.arange(L) / L
         edges = np.stack([F * np.sin(a) * np.cos(th), F * np.sin(a) * np.sin(th),
                           np.full(L, F * np.cos(a))], axis=1)

@@ -104,7 +104,7 @@ def test_cone_columns_follow_design():
     np.testing.assert_allclose(icr.Frictionless(force=3.0).local_columns(), [[0, 0, 3, 0]])
 
 
-@pytest.mark.parametrize("kw", [dict(mu=-0.1), dict(mu=0.5, edges=2), dict(mu=0.5, force=0.0),
+@pytest.mark.parametrize("kw", [dict(mu=-0.1), dict(mu=0.5, edges=1), dict(mu=0.5, force=0.0),
                                 dict(mu=float("nan"))])
 def test_invalid_contacts(kw):
     with pytest.raises(icr.InvalidContactError):

@@ -249,8 +249,9 @@ def test_load_object_inward_normals_validated(cup):
     (lambda: icr.Frictional(mu=None), ["mu", "None"]),
     (lambda: icr.Frictional(mu=True), ["mu", "True"]),
     (lambda: icr.Frictional(mu=np.array([0.5])), ["mu", "array"]),
-    (lambda: icr.Frictional(mu=0.5, edges=2), ["edges", "2"]),
+    (lambda: icr.Frictional(mu=0.5, edges=1), ["edges", "1", "2.."]),
     (lambda: icr.Frictional(mu=0.5, edges=0), ["edges", "0"]),
+    (lambda: icr.Frictional(mu=0.5, edges=2).local_columns(3), ["edges=2", ">= 3"]),
     (lambda: icr.Frictional(mu=0.5, edges=4.0), ["edges", "4.0"]),
     (lambda: icr.Frictional(mu=0.5, edges=True), ["edges", "True"]),
     (lambda: icr.Frictional(mu=0.5, edges=10 ** 6), ["edges", "1000000"]),
@@ -261,7 +262,7 @@ def test_load_object_inward_normals_validated(cup):
     (lambda: icr.Frictional(mu=0.5, centre_wrench="yes"), ["centre_wrench", "'yes'"]),
     (lambda: icr.SoftFinger(mu=0.5, mu_t=-1.0), ["mu_t", "-1.0"]),
     (lambda: icr.SoftFinger(mu=0.5, mu_t=float("nan")), ["mu_t", "nan"]),
-    (lambda: icr.SoftFinger(mu=0.5, edges=2, mu_t=0.1), ["edges", "2"]),
+    (lambda: icr.SoftFinger(mu=0.5, edges=2, mu_t=0.1).num_columns(3), ["edges=2", ">= 3"]),
 ])
 def test_bad_contacts(make, needles):
     raises(icr.InvalidContactError, make, *needles)

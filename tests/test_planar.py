@@ -291,3 +291,22 @@ def test_planar_conditions_record_the_two_edge_cone():
     assert b.conditions["contact"]["edges"] == 2
     cup = icr.compute_icr(icr.load_object(model_path("cup"), center=None), [573, 916, 1152, 1551])
     assert "edges_requested" not in cup.conditions["contact"]
+
+
+def test_planar_objects_accept_two_edge_cones():
+    """``Frictional(edges=2)`` is the planar cone itself: the same wrenches and regions as any other
+    ``edges`` on a planar object; a 3-D object refuses it when its cone is built."""
+    obj = icr.ellipse()
+    two, eight = icr.Frictional(mu=0.5, edges=2), icr.Frictional(mu=0.5, edges=8)
+    np.testing.assert_array_equal(icr.primitive_wrenches(obj, two), icr.primitive_wrenches(obj, eight))
+    assert two.num_columns(2) == 3
+    g, tws = [8, 22, 38, 52], icr.SphereTWS(1e-3)
+    r2 = icr.compute_icr(obj, g, contact=two, tws=tws)
+    r8 = icr.compute_icr(obj, g, contact=eight, tws=tws)
+    assert r2.ok and r2.conditions["contact"]["edges"] == 2
+    assert [sorted(r) for r in r2.regions] == [sorted(r) for r in r8.regions]
+    cup = icr.load_object(model_path("cup"), center=None)
+    with pytest.raises(icr.InvalidContactError, match=r"edges=2.*>= 3"):
+        icr.primitive_wrenches(cup, two)
+    with pytest.raises(icr.InvalidContactError, match=r"edges=2.*>= 3"):
+        icr.compute_icr(cup, [573, 916, 1152, 1551], contact=icr.SoftFinger(mu=0.5, edges=2, mu_t=0.1))
