@@ -1,8 +1,7 @@
 """JAX's persistent compilation cache, for repeated runs of the same kernel shapes.
 
 Each distinct kernel shape (contact model, zone capacity, batch layout) compiles in a few
-seconds; with the cache a later process loads it instead (measured on the cup: first kernel
-call 4.0 s without, 0.6 s with).  The library never turns it on by itself; the command line
+seconds; with the cache a later process loads it instead of compiling it again.  The library never turns it on by itself; the command line
 does, unless ``--no-compile-cache`` or ``JAX_COMPILATION_CACHE_DIR`` already says otherwise.
 """
 from __future__ import annotations

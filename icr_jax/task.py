@@ -30,9 +30,9 @@ from .tws import DiscreteTWS
 __all__ = ["ows_tws", "minkowski_tws", "hull_vertices", "best_containing_grasp", "AUTO_HULL_LIMIT",
            "DEFAULT_MAX_WRENCHES"]
 
-# ``reduce="auto"`` runs Qhull on sets of at most this many points in 6-D (always in <= 4-D).
-# Measured on the cup's OWS_D (2-core machine): 400 points 0.11 s, 800 points 0.39 s,
-# 1600 points 2.1 s, all 2912 points 17 s -- for a 13% reduction (2524 of them are vertices).
+# ``reduce="auto"`` runs Qhull on sets of at most this many points in 6-D (always in <= 4-D):
+# a 6-D hull's cost grows steeply with the point count (seconds at a few thousand), while for
+# large OWS-like sets nearly every point is a hull vertex, so the reduction gains little.
 AUTO_HULL_LIMIT = 1000
 DEFAULT_MAX_WRENCHES = 50_000
 _RANK_TOL = 1e-12

@@ -22,6 +22,7 @@ import numpy as np
 from IPython.display import Image, display
 
 import icr_jax as icr
+icr.use_native_loops()  # XLA's native loops (faster growth kernel); before any JAX computation
 from icr_jax import analysis, data, plot
 
 PICS = Path(tempfile.mkdtemp(prefix="icr_jax_"))  # pictures go to a scratch folder

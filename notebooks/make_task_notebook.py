@@ -53,6 +53,8 @@ try:
 except ImportError:                      # run from a checkout that is not installed
     sys.path.insert(0, str(Path.cwd().parent))
     import icr_jax as icr
+icr.use_native_loops()  # XLA's native loops (faster growth kernel); before any JAX computation
+from icr_jax import data
 from icr_jax.task import best_containing_grasp
 
 try:
@@ -69,16 +71,6 @@ def show(fig, name):
     display(Image(str(PICS / name)))
 
 
-def find_cup():
-    """The cup with torques about its centre of mass (the paper's frame)."""
-    try:
-        from icr_jax import data
-        return data.cup(center="mass")
-    except Exception:
-        for p in (Path.cwd().parent.parent / "shared/models/cup.obj", Path("/work/shared/models/cup.obj")):
-            if p.exists():
-                return icr.load_object(p, center="mass")
-        raise FileNotFoundError("cup.obj not found")
 '''),
     md("""
 ## 1. The cup with OWS_D and gravity (paper Sec. IV-B)
@@ -91,7 +83,7 @@ to have it checked).  For 6-D sets this large `reduce="auto"` keeps every point:
 them are hull vertices (2524 of 2912 for the cup) and Qhull would need ~17 s to find that out.
 """),
     code('''
-obj = find_cup()
+obj = data.cup(center="mass")                                # torques about the centre of mass
 contact = icr.Frictional(mu=0.8, edges=8, force=10)          # F_G = 10, centre column included
 tws = icr.ows_tws(obj, force=0.6, gravity=1.5, contact=contact)
 print(obj.num_points, "vertices; origin:", obj.origin_kind, "; lambda =", round(obj.lam, 5))
