@@ -286,8 +286,7 @@ def compare_regions(base_results, batch) -> list:
 def main(argv=None):
     import argparse
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--model", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
-                                                   "shared", "models", "cup.obj"))
+    p.add_argument("--model", default=icr.data.path("cup.obj"))
     p.add_argument("--count", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mu", type=float, default=0.5)
@@ -296,8 +295,7 @@ def main(argv=None):
     p.add_argument("--test", choices=("primitive", "lp"), default="primitive")
     p.add_argument("--inner", choices=("loop", "zone"), default="loop")
     a = p.parse_args(argv)
-    if not os.path.exists(a.model):
-        a.model = "/work/shared/models/cup.obj"
+    icr.use_native_loops()
     obj = icr.load_object(a.model, center=None)
     contact = icr.Frictional(mu=a.mu, edges=a.edges, centre_wrench=not a.no_centre)
     tws = icr.InsphereTWS(0.75)

@@ -1,11 +1,13 @@
-"""One XLA CPU device per core for the bench scripts (set before JAX starts its backend).
+"""XLA settings of the bench scripts, made before JAX starts its backend.
+
+``split_cpu()`` asks for XLA's native-loop option (``icr_jax.use_native_loops()``, as the
+command line does) and for one XLA CPU device per core.
 
 On a CPU, XLA runs one device's growth kernel largely on one thread: the kernel is a loop of
 small steps that its intra-op thread pool does not split.  ``compute_icr_batch`` spreads the
 finger problems of the lane kernel (the LP test) over all local devices (``devices=None``), so
 with the CPU split into one device per core (``XLA_FLAGS=--xla_force_host_platform_device_count=N``)
-both cores of the 2-core machine run kernels (measured on 512 cup grasps, mu 0.5, L 8 + centre,
-hulls given: LP 5.6 -> 3.7 ms per grasp).  The primitive test's native kernel uses one device
+both cores run kernels.  The primitive test's native kernel uses one device
 by default (its calls run beside the Qhull pool; a second device only added overhead).
 Regions do not depend on it (the sharded path is tested against the single-device one).
 
@@ -33,13 +35,15 @@ def requested(argv) -> int:
 
 
 def split_cpu(argv=None) -> str:
-    """Add the device-count flag to XLA_FLAGS unless it is there already; return XLA_FLAGS.
+    """Add the native-loop option and the device-count flag to XLA_FLAGS; return XLA_FLAGS.
 
     Must run before JAX creates its CPU backend (the first array or device query); the scripts
     record ``jax.devices()`` in their output, so a run can be checked afterwards.  The flag is
     set by ``icr_jax.cli.split_host_cpu``, as for ``icr-jax sweep --host-devices``.
     """
     from icr_jax.cli import split_host_cpu   # imports JAX without starting its backend
+    from icr_jax.xla_flags import use_native_loops
 
+    use_native_loops()
     split_host_cpu(requested(sys.argv[1:] if argv is None else argv))
     return os.environ.get("XLA_FLAGS", "")

@@ -38,6 +38,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
+
+icr.use_native_loops()  # before any JAX computation
 from icr_jax.tws import epsilon  # noqa: E402
 from icr_jax.wrenches import primitive_wrenches  # noqa: E402
 from icr_jax.zones import zone_lists  # noqa: E402

@@ -46,7 +46,7 @@ sys.path.insert(0, HERE)
 
 from host_devices import split_cpu  # noqa: E402
 
-split_cpu()  # one XLA CPU device per core, before JAX starts (bench/host_devices.py)
+split_cpu()  # native loops, one XLA CPU device per core, before JAX starts (host_devices.py)
 
 import numpy as np  # noqa: E402
 
@@ -56,15 +56,7 @@ from baseline import Baseline, compare_regions, hull_alone  # noqa: E402
 from provenance import library_state, machine_info  # noqa: E402
 
 
-def find_cup():
-    for p in (os.environ.get("ICR_SHARED", ""), os.path.join(HERE, "..", "..", "shared"), "/work/shared"):
-        f = os.path.join(p, "models", "cup.obj")
-        if p and os.path.exists(f):
-            return os.path.abspath(f)
-    raise SystemExit("cannot find shared/models/cup.obj (set ICR_SHARED)")
-
-
-CUP = find_cup()
+CUP = icr.data.path("cup.obj")   # the paper's cup, as in icrcpp's models/
 TWS = icr.InsphereTWS(0.75)
 
 
