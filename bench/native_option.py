@@ -1,17 +1,18 @@
 """The growth kernels with and without XLA's native-loop option (``icr_jax.use_native_loops``).
 
-The option is read once per process, when JAX starts, so the script runs one child process
-per setting and measures in each, on the same 32 cup grasps (file origin, Frictional(0.5, 8)
+The option is read once per process, when JAX starts, so the script runs child processes
+with and without it, interleaved (``--processes`` of each), and measures in each, on the same 32 cup grasps (file origin, Frictional(0.5, 8)
 plus the centre column, InsphereTWS(0.75), primitive test, connected growth, float32):
 
 * the native kernel ``growth.grow_native`` (one problem and vertex at a time);
 * the lane kernel ``growth.grow_many`` (16 lanes, 8 vertices per step).
 
-Only the kernel call is timed (host preparation excluded): the median over repeats of the
-jitted call's wall time after a compile, divided by the number of grasps.  Both kernels must
+Only the kernel call is timed (host preparation excluded): the medians over repeats of the
+jitted call's wall time and of the process's CPU time (all threads; steadier than wall time on
+a loaded machine) after a compile, divided by the number of grasps.  Both kernels must
 give the same masks in both processes (checked).  Ratios are formed within this run only.
 
-Run:  python bench/native_option.py [--repeats 7] [--out bench/results]
+Run:  python bench/native_option.py [--repeats 7] [--processes 2] [--out bench/results]
 Writes bench/results/native_option.json.
 """
 from __future__ import annotations
@@ -61,13 +62,15 @@ def _problems(dtype):
 
 
 def _time(fn, repeats):
-    out = fn()                                       # compile and first run
-    t = []
+    """Medians of (wall, process CPU) seconds of ``fn()`` after one compiling call."""
+    out = fn()
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
-        t.append(time.perf_counter() - t0)
-    return statistics.median(t), out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu), out
 
 
 def child(repeats: int) -> dict:
@@ -92,17 +95,19 @@ def child(repeats: int) -> dict:
                              queue_capacity=Q, chunk=CHUNK)
         return jax.block_until_ready(g.member)
 
-    t_native, m_native = _time(native, repeats)
-    t_lanes, m_lanes = _time(lanes, repeats)
+    t_native, c_native, m_native = _time(native, repeats)
+    t_lanes, c_lanes, m_lanes = _time(lanes, repeats)
     same = bool(np.array_equal(np.asarray(m_native), np.asarray(m_lanes)))
     return {"native_loops": icr.native_loops(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
             "native_ms_per_grasp": 1e3 * t_native / B, "lanes_ms_per_grasp": 1e3 * t_lanes / B,
+            "native_cpu_ms_per_grasp": 1e3 * c_native / B, "lanes_cpu_ms_per_grasp": 1e3 * c_lanes / B,
             "masks_equal": same, "region_points": int(np.asarray(m_native).sum())}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--processes", type=int, default=2, help="child processes per setting")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--child", choices=("on", "off"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -113,7 +118,7 @@ def main(argv=None):
         print(json.dumps(child(a.repeats)))
         return 0
     runs = {}
-    for mode in ("on", "off", "on", "off"):              # interleaved: load drifts on a shared machine
+    for mode in ("on", "off") * a.processes:              # interleaved: load drifts on a shared machine
         env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
         r = subprocess.run([sys.executable, __file__, "--child", mode, "--repeats", str(a.repeats)],
                            env=env, capture_output=True, text=True, check=True)
@@ -122,13 +127,16 @@ def main(argv=None):
 
     summary = {}
     for mode, rs in runs.items():
-        summary[mode] = {k: statistics.median(r[k] for r in rs) for k in ("native_ms_per_grasp", "lanes_ms_per_grasp")}
+        summary[mode] = {k: statistics.median(r[k] for r in rs) for k in (
+            "native_ms_per_grasp", "lanes_ms_per_grasp", "native_cpu_ms_per_grasp", "lanes_cpu_ms_per_grasp")}
         summary[mode]["native_loops"] = rs[0]["native_loops"]
         summary[mode]["masks_equal"] = all(r["masks_equal"] for r in rs)
     on, off = summary["on"], summary["off"]
     ratios = {"native_off / native_on": off["native_ms_per_grasp"] / on["native_ms_per_grasp"],
               "lanes_off / native_on": off["lanes_ms_per_grasp"] / on["native_ms_per_grasp"],
-              "lanes_on / lanes_off": on["lanes_ms_per_grasp"] / off["lanes_ms_per_grasp"]}
+              "lanes_on / lanes_off": on["lanes_ms_per_grasp"] / off["lanes_ms_per_grasp"],
+              "cpu: native_off / native_on": off["native_cpu_ms_per_grasp"] / on["native_cpu_ms_per_grasp"],
+              "cpu: lanes_off / native_on": off["lanes_cpu_ms_per_grasp"] / on["native_cpu_ms_per_grasp"]}
     out = {"conditions": {"grasps": B, "fingers": N, "model": "cup (file origin)", "contact": "Frictional(0.5, 8) + centre",
                           "tws": "InsphereTWS(0.75)", "dtype": "float32", "lanes": LANES, "chunk": CHUNK,
                           "repeats": a.repeats, "processes_per_setting": len(runs["on"])},
@@ -139,9 +147,10 @@ def main(argv=None):
         json.dump(out, fh, indent=1)
     for mode in ("on", "off"):
         s = summary[mode]
-        print(f"option {mode:3s}: native {s['native_ms_per_grasp']:.3f} ms/grasp, lanes "
-              f"{s['lanes_ms_per_grasp']:.3f} ms/grasp (native loops in force: {s['native_loops']}, "
-              f"masks equal: {s['masks_equal']})")
+        print(f"option {mode:3s}: native {s['native_ms_per_grasp']:.3f} ms/grasp "
+              f"({s['native_cpu_ms_per_grasp']:.3f} CPU), lanes {s['lanes_ms_per_grasp']:.3f} ms/grasp "
+              f"({s['lanes_cpu_ms_per_grasp']:.3f} CPU); native loops in force: {s['native_loops']}, "
+              f"masks equal: {s['masks_equal']}")
     print("ratios:", {k: round(v, 2) for k, v in ratios.items()})
     return 0
 
