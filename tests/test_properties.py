@@ -200,7 +200,7 @@ def _tag(c):
 
 
 def test_device_float64_matches_float32(shared):
-    """compute_icr(dtype="float64") (x64 is on in this session) gives the default float32 regions."""
+    """compute_icr(dtype="float64") (x64 is on in the test process) gives the default float32 regions."""
     if "dtype" not in inspect.signature(icr.compute_icr).parameters:
         pytest.skip("compute_icr has no dtype option: the float32 path is tested by the subprocess test")
     for c in _f32_cases():
