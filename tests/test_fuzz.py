@@ -182,6 +182,7 @@ def test_fuzz_mesh_construction(mesh, damage, seed):
 
 # ----------------------------------------------------------------------------- the pipeline
 
+@pytest.mark.slow
 @settings(max_examples=80, **SETTINGS)
 @given(meshes(), contacts(), tasks(), st.sampled_from(["primitive", "lp"]),
        st.sampled_from(["force_closure"] * 4 + ["random", "neighbours", "face", "repeated", "few"]),
@@ -222,6 +223,7 @@ def test_fuzz_compute(mesh, contact, tws, test, grasp_kind, data):
     np.testing.assert_array_equal(b.masks[0], res.masks)
 
 
+@pytest.mark.slow
 @settings(max_examples=20, **SETTINGS)
 @given(meshes(), contacts(), st.integers(1, 5), st.integers(0, 10 ** 6))
 def test_fuzz_batch_of_random_rows(mesh, contact, n_rows, seed):

@@ -25,6 +25,15 @@ CENTERS = {"file": None, "mass": "mass"}
 TWS_KINDS = ("sphere", "insphere", "discrete")
 
 CONFIGS = [(m, c, k) for m in MODELS for c in CENTERS for k in CONTACTS]
+# the quick suite (-m "not slow") keeps one configuration per contact model, covering every
+# model and both centres; the others run in the full suite
+QUICK = {("sphere", "file", "F0.5L8c"), ("Fish_5k", "mass", "F0.8L7nc"),
+         ("cup", "file", "S0.5L6t0.3"), ("sphere", "mass", "FL7")}
+
+
+def _params(cases, quick):
+    return [pytest.param(*c, id="-".join(c), marks=() if c[:3] in quick else pytest.mark.slow)
+            for c in cases]
 
 
 def _seed(*parts) -> int:
@@ -89,7 +98,7 @@ def test_wrench_tables_match_reference(shared, model):
 
 # ----------------------------------------------------------------------------- primitive test
 
-@pytest.mark.parametrize("model,center,key", CONFIGS, ids=[f"{m}-{c}-{k}" for m, c, k in CONFIGS])
+@pytest.mark.parametrize("model,center,key", _params(CONFIGS, QUICK))
 def test_primitive_matches_reference(shared, model, center, key):
     desc, N = CONTACTS[key]
     grasps = _grasps(model, center, key, len(TWS_KINDS))
@@ -115,8 +124,8 @@ LP_CASES = [
 ]
 
 
-@pytest.mark.parametrize("model,center,key,kind,explore", LP_CASES,
-                         ids=[f"{m}-{c}-{k}-{t}-{e}" for m, c, k, t, e in LP_CASES])
+@pytest.mark.parametrize("model,center,key,kind,explore",
+                         _params(LP_CASES, {("sphere", "mass", "F0.5L8c"), ("sphere", "file", "F0.8L7nc")}))
 def test_lp_matches_reference(shared, model, center, key, kind, explore):
     desc, N = CONTACTS[key]
     g = _grasps(model, center, key, 1)[0]
