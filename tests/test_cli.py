@@ -218,6 +218,7 @@ def test_registry_extension_point(capsys):
         cli.COMMANDS.pop("hello_test", None)
 
 
+@pytest.mark.slow
 def test_console_process_exit_codes(tmp_path):
     """The real process: exit 1 with one stderr line and no traceback; exit 2 on usage errors."""
     env = dict(os.environ)

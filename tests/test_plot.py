@@ -124,6 +124,7 @@ def test_show_needs_plotly_or_makes_figure(cup, cup_result, monkeypatch):
         plot.show(cup, cup_result)
 
 
+@pytest.mark.slow
 def test_pyplot_untouched(tmp_path):
     """render_png neither imports pyplot nor switches the user's backend (here: svg)."""
     import os

@@ -77,6 +77,7 @@ def test_uninterrupted_sweep_files(reference):
     assert summary["num_grasps"] == 12 and summary["icr_points"]["total"] == int(res.sizes.sum())
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen(_cli(out, "-q"), cwd=REPO, env=_env(), stdout=subprocess.DEVNULL,
@@ -115,6 +116,7 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     assert _result_files(out) == _result_files(reference)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra, field", [(["--seed", "4"], "seed"), (["--mu", "0.6"], "mu"),
                                           (["--chunk-size", "3"], "chunk_size"), (["--test", "lp"], "test")])
 def test_other_arguments_are_refused(reference, extra, field):
@@ -189,6 +191,7 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
         sweep.run_sweep(cup, tmp_path / "file", count=4)
 
 
+@pytest.mark.slow
 def test_host_devices_change_speed_not_files(reference, tmp_path):
     # three XLA CPU devices (whatever the machine's CPUs: XLA makes them anyway) against the
     # reference run with the default (one per CPU here): the same result files byte for byte
@@ -256,6 +259,7 @@ def test_same_inputs_same_bytes(tmp_path):
 
 # every (model, test, dtype) is a kernel compile of seconds: the cup gets both tests, the other
 # two models one each (tests/test_properties.py compares the dtypes more widely)
+@pytest.mark.slow
 @pytest.mark.parametrize("model, test", [("cup", "primitive"), ("cup", "lp"), ("Fish_5k", "lp"),
                                          ("sphere", "primitive")])
 def test_float32_and_float64_give_the_same_regions(model, test, shared):
