@@ -142,7 +142,7 @@ def test_failing_undecided_vertex_changes_nothing(cup, exact):
     assert decided == [(u, False)]
 
 
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_regions_same_without_host_completion(cup, monkeypatch, test):
     """Every problem with undecided vertices rerun on the device (limit 0) gives the same regions."""
     grasps = icr.random_grasps(cup, CONTACT, 4, 48, seed=0)

@@ -115,7 +115,8 @@ def test_native_kernel_is_one_native_call():
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), (0.2, 6, 4), (0.8, 10, 5)])
+@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), pytest.param(0.2, 6, 4, marks=pytest.mark.slow),
+                                         pytest.param(0.8, 10, 5, marks=pytest.mark.slow)])
 def test_native_equals_lanes(dtype, mu, L, seed):
     Wd, nbd, seeds, table, ov, band = _problems("cup", mu, L, 12, seed, dtype)
     for optimistic in (True, False):
@@ -129,6 +130,7 @@ def test_native_equals_lanes(dtype, mu, L, seed):
             assert np.asarray(b.member).sum() > len(seeds)        # regions grew beyond the seeds
 
 
+@pytest.mark.slow
 def test_native_overflow_matches_lanes():
     # a queue far too small: both kernels flag the same problems (the caller re-allocates)
     Wd, nbd, seeds, table, ov, band = _problems("cup", 0.8, 8, 6, 7, np.float64)
@@ -140,7 +142,8 @@ def test_native_overflow_matches_lanes():
     np.testing.assert_array_equal(np.asarray(a.overflow), np.asarray(b.overflow))
 
 
-@pytest.mark.parametrize("name, mu, L", [("cup", 0.5, 8), ("Fish_5k", 0.8, 6), ("sphere", 0.3, 4)])
+@pytest.mark.parametrize("name, mu, L", [("cup", 0.5, 8), pytest.param("Fish_5k", 0.8, 6, marks=pytest.mark.slow),
+                                         pytest.param("sphere", 0.3, 4, marks=pytest.mark.slow)])
 def test_batch_native_equals_lanes_and_compute_icr(name, mu, L):
     obj = icr_obj(name)
     c = icr.Frictional(mu=mu, edges=L, centre_wrench=True)

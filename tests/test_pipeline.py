@@ -125,7 +125,8 @@ def test_finger_real_decides_as_finger(seed, mu):
                 assert decide_host(test, A, e, W[s], cnt) == decide_host(test, Ar, er, W[s], cnt)
 
 
-@pytest.mark.parametrize("mu,L,centre", [(0.5, 8, True), (0.2, 6, False), (0.8, 4, True)])
+@pytest.mark.parametrize("mu,L,centre", [(0.5, 8, True), pytest.param(0.2, 6, False, marks=pytest.mark.slow),
+                                         pytest.param(0.8, 4, True, marks=pytest.mark.slow)])
 def test_primitive_host_decides_as_decide_host(mu, L, centre):
     """The id-based primitive decision equals decide_host's on the padded zones, on every vertex
     of each region and its neighbours (where the decisions are close) and on random ones."""
@@ -180,7 +181,7 @@ def _mixed_rows(obj, c, count, seed):
     return np.stack(rows)
 
 
-@pytest.mark.parametrize("kernel", ["auto", "lanes"])
+@pytest.mark.parametrize("kernel", [pytest.param("auto", marks=pytest.mark.slow), "lanes"])
 def test_streamed_batch_equals_compute_icr(kernel):
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)

@@ -203,7 +203,7 @@ ELLIPSE_CASES = [([8, 22, 38, 52], 0.1, False), ([8, 22, 38, 52], 0.3, False), (
                  ([2, 17, 32, 47], 0.2, True), ([5, 25, 35, 55], 0.6, True), ([3, 27, 40, 51], 0.35, False)]
 
 
-@pytest.mark.parametrize("test", ["primitive", "lp", "roa"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow), "roa"])
 def test_ellipse_matches_reference(test):
     obj = icr.ellipse()
     for grasp, mu, centre in ELLIPSE_CASES:

@@ -66,6 +66,7 @@ def _icr(model, center, desc, grasp, tws, test, explore, **kw):
 
 # ----------------------------------------------------------------------------- inclusions
 
+@pytest.mark.slow
 def test_region_inclusions(shared):
     @settings(max_examples=5, **PROFILE)
     @given(case=cases, kind=st.sampled_from(["sphere", "insphere", "discrete"]))
@@ -199,6 +200,7 @@ def _tag(c):
     return f"{c['model']} center={c['center']} {c['contact']} {c['grasp']} tws={c['tws'][0]} {c['test']}/{c['explore']}"
 
 
+@pytest.mark.slow
 def test_device_float64_matches_float32(shared):
     """compute_icr(dtype="float64") (x64 is on in the test process) gives the default float32 regions."""
     if "dtype" not in inspect.signature(icr.compute_icr).parameters:
@@ -211,6 +213,7 @@ def test_device_float64_matches_float32(shared):
         assert not diff, f"float32 vs float64 device on {_tag(c)}: {diff}"
 
 
+@pytest.mark.slow
 def test_x64_disabled_matches_enabled(shared):
     """A user without jax_enable_x64 (a subprocess with JAX_ENABLE_X64=0, checked to compute in
     float32) gets the same regions as this float64-enabled session."""

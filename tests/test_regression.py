@@ -37,6 +37,7 @@ def test_fish_example(shared, test):
         assert set(np.flatnonzero(res.masks[n]).tolist()) == set(r.tolist())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["cup", "Fish_5k", "sphere"])
 def test_icrcpp_reference_file(shared, model):
     data = ref_json(f"icrcpp_{model}.json")
@@ -79,7 +80,8 @@ def test_icrcpp_reference_file(shared, model):
     assert not bad, f"{len(bad)} of {n_ok + n_tws} entries disagree:\n" + "\n".join(bad[:40])
 
 
-@pytest.mark.parametrize("model", ["cup", "Fish_5k", "sphere"])
+@pytest.mark.parametrize("model", [pytest.param("cup", marks=pytest.mark.slow),
+                                   pytest.param("Fish_5k", marks=pytest.mark.slow), "sphere"])
 def test_icrcpp_insphere_radius(shared, model):
     """The GWS insphere radius min_h b_h of every entry, against icrcpp's (Qhull 2011, "Q0 Qt").
 

@@ -153,7 +153,7 @@ def test_staged_equals_dense_on_cup_zones(test, dtype):
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
     """A wide band leaves many candidates undecided, the padded sentinel candidate (wrench 0,
     G = e on every column) among them; what is decided must still be exact."""
@@ -214,6 +214,7 @@ def test_interior_point_certificates_match_highs(dtype):
 L_, Z_, R_, M_, K_, C_ = 2, 3, 12, 4, 6, 6
 
 
+@pytest.mark.slow
 @settings(max_examples=25, **SETTINGS)
 @given(seed=st.integers(0, 2 ** 32 - 1), test=st.sampled_from(["primitive", "lp"]),
        key_rows=st.sampled_from([2, R_]), pad_frac=st.sampled_from([0.0, 0.3, 0.8]), pad_zone=st.booleans(),
@@ -273,7 +274,7 @@ def _hand_made_zones(test):
 
 
 @pytest.mark.parametrize("key_rows", [2, R_])
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_hand_made_zones(test, key_rows):
     """A column violating every key row does not fail a zone that another column, or a mix of
     two, satisfies (same shapes as the synthetic test: its kernels are reused)."""

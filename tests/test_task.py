@@ -96,6 +96,7 @@ def test_ows_reduction_keeps_the_hull(ellipsoid):
     assert not np.any(np.all(red == 0, axis=1))
 
 
+@pytest.mark.slow
 def test_discrete_eps_equals_bruteforce(ellipsoid):
     """eps of the reduced DiscreteTWS = brute-force max over every unreduced wrench, for real GWS
     facets and for random directions."""
@@ -237,6 +238,7 @@ def test_minkowski_guard_and_validation():
 
 # ----------------------------------------------------------------------------- monotonicity
 
+@pytest.mark.slow
 def test_larger_tasks_never_give_larger_regions(cup_setup):
     cup, contact, _ = cup_setup
     tasks = [icr.ows_tws(cup, force=0.3, contact=contact),                 # nested: each contains

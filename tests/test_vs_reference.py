@@ -27,8 +27,8 @@ TWS_KINDS = ("sphere", "insphere", "discrete")
 CONFIGS = [(m, c, k) for m in MODELS for c in CENTERS for k in CONTACTS]
 # the quick suite (-m "not slow") keeps one configuration per contact model, covering every
 # model and both centres; the others run in the full suite
-QUICK = {("sphere", "file", "F0.5L8c"), ("Fish_5k", "mass", "F0.8L7nc"),
-         ("cup", "file", "S0.5L6t0.3"), ("sphere", "mass", "FL7")}
+QUICK = {("cup", "mass", "F0.5L8c"), ("Fish_5k", "mass", "F0.8L7nc"),
+         ("sphere", "file", "S0.5L6t0.3"), ("sphere", "mass", "FL7")}
 
 
 def _params(cases, quick):
@@ -125,7 +125,7 @@ LP_CASES = [
 
 
 @pytest.mark.parametrize("model,center,key,kind,explore",
-                         _params(LP_CASES, {("sphere", "mass", "F0.5L8c"), ("sphere", "file", "F0.8L7nc")}))
+                         _params(LP_CASES, {("cup", "mass", "S0.5L6t0.3")}))
 def test_lp_matches_reference(shared, model, center, key, kind, explore):
     desc, N = CONTACTS[key]
     g = _grasps(model, center, key, 1)[0]
