@@ -114,7 +114,7 @@ def test_native_kernel_is_one_native_call():
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("dtype", [np.float32, pytest.param(np.float64, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), pytest.param(0.2, 6, 4, marks=pytest.mark.slow),
                                          pytest.param(0.8, 10, 5, marks=pytest.mark.slow)])
 def test_native_equals_lanes(dtype, mu, L, seed):
@@ -157,6 +157,7 @@ def test_batch_native_equals_lanes_and_compute_icr(name, mu, L):
         assert [set(map(int, x)) for x in r.regions] == [set(map(int, x)) for x in b.regions[i]]
 
 
+@pytest.mark.slow
 def test_batch_native_after_reallocation(monkeypatch):
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.8, edges=8, centre_wrench=True)

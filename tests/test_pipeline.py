@@ -201,6 +201,7 @@ def test_streamed_batch_equals_compute_icr(kernel):
         icr.compute_icr_batch(obj, rows, contact=c, tws=TWS, batch_size=4, kernel=kernel, throw=True)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not native_loops(), reason="the native kernel needs XLA's loop option (icr_jax.xla_flags)")
 def test_native_schedule_depends_only_on_the_grasps(monkeypatch):
     """The calls planned (their shapes and grasps) are the same in two runs; the second compiles

@@ -102,6 +102,7 @@ def _contains(pts, tws, tol=1e-10):
     return bool((A @ T.T + b[:, None]).min() >= -tol), len(b)
 
 
+@pytest.mark.slow
 def test_sampled_grasps_contain_the_tws(shared):
     stats = {"hulls": 0, "qhull_errors": 0, "examples": 0}
 

@@ -142,7 +142,7 @@ def test_fish_example_primitive_exact_order(shared):
     assert r.regions == d["primitive"], "BFS discovery order differs from icrcpp's example listing"
 
 
-@pytest.mark.parametrize("shortcut", [True, False], ids=["shortcut", "every-zone-an-LP"])
+@pytest.mark.parametrize("shortcut", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["shortcut", "every-zone-an-LP"])
 def test_fish_example_lp_sets(shared, shortcut):
     d, o, c, t, g = _fish()
     r = ref.compute(o, g, c, t, test="lp", lp_shortcut=shortcut)
@@ -179,7 +179,7 @@ def _sample(entries, per_group: int, seed: int):
     return out
 
 
-@pytest.mark.parametrize("model", ["cup", "Fish_5k", "sphere"])
+@pytest.mark.parametrize("model", [pytest.param("cup", marks=pytest.mark.slow), "Fish_5k", "sphere"])
 def test_reference_reproduces_icrcpp_sample(shared, model):
     data = ref_json(f"icrcpp_{model}.json")
     cond = data["conditions"]

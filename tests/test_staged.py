@@ -392,8 +392,8 @@ def _plain_random_grasps(obj, contact, n_fingers, count, seed, min_radius=1e-10)
     return np.array(out, np.int64).reshape(count, n_fingers)
 
 
-@pytest.mark.parametrize("seed", [0, 7])
-@pytest.mark.parametrize("mu", [0.2, 0.8])
+@pytest.mark.parametrize("seed", [0, pytest.param(7, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("mu", [0.2, pytest.param(0.8, marks=pytest.mark.slow)])
 def test_random_grasps_equal_plain_loop(mu, seed):
     obj = icr_obj("cup")
     c = icr.Frictional(mu, 8)
@@ -455,7 +455,7 @@ def _batch_case():
     return obj, c, grasps, hulls
 
 
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_batch_with_hulls_equals_without(test):
     obj, c, grasps, hulls = _batch_case()
     a = icr.compute_icr_batch(obj, grasps, c, test=test, batch_size=16)
@@ -631,6 +631,7 @@ def test_small_groups_on_big_meshes_run_unpadded(monkeypatch):
     assert calls == [4]                                              # 4 grasps, not 64
 
 
+@pytest.mark.slow
 def test_prepared_reused_across_tests():
     """prepared= (prepare_batch once) gives the regions of the plain calls for both tests, and
     is refused for other grasps, another contact model or another TWS."""

@@ -243,6 +243,7 @@ def test_drawn_hulls_are_reused_within_the_memory_budget(tmp_path, monkeypatch):
 
 # ----------------------------------------------------------------------------- determinism
 
+@pytest.mark.slow
 def test_same_inputs_same_bytes(tmp_path):
     cup = data.cup()
     a = sweep.run_sweep(cup, tmp_path / "a", count=3, seed=11, chunk_size=3, test="lp")

@@ -191,6 +191,7 @@ def test_flat_ows_sphere_about_centre():
 
 # ----------------------------------------------------------------------------- Minkowski sums
 
+@pytest.mark.slow
 def test_minkowski_with_zero_is_identity(ellipsoid):
     for obj in (ellipsoid, icr.ellipse()):
         t = icr.ows_tws(obj, force=0.6, gravity=1.5)
