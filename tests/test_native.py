@@ -1,15 +1,14 @@
 """The sequential growth kernel (growth.grow_native) and the XLA setting it relies on.
 
-* ``xla_flags.request`` adds XLA's loop option to XLA_FLAGS only when it can still take effect
-  (JAX not started, option not already given, not turned off), and merges it into an existing
-  ``--xla_backend_extra_options``; ``native_loops`` reports whether loops are really compiled
-  natively (in this session, where icr_jax is imported before JAX starts: yes; in a process
-  that starts JAX first or sets ICR_JAX_NATIVE_LOOPS=0: no, and "auto" then uses the lanes).
+* ``native_loops`` reports whether loops are really compiled natively: not where a user's own
+  XLA_FLAGS sets a small threshold, where ICR_JAX_NATIVE_LOOPS=0, or where JAX started before
+  ``use_native_loops()`` could ask for the option; "auto" then uses the lanes.  (How
+  ``use_native_loops`` sets and merges the option: test_imports.py.)
 * The native kernel's compiled program is one native call (what makes it fast; if a JAX
   version stopped hoisting it, ``native_loops`` and this test would disagree).
 * Its masks, undecided sets and overflow flags equal the lane kernel's (grow_many) on real cup
   zones, for both kinds of run (optimistic / pessimistic), with random host overrides, in
-  float32 and float64, on one device and split over two (pmap).
+  float32 and float64, on one device and split over two (shard_map).
 * ``compute_icr_batch(kernel="native")`` gives the regions of ``kernel="lanes"`` (and of
   ``compute_icr``), including after a queue overflow (re-allocation); option errors.
 """
@@ -50,20 +49,6 @@ def _run(code: str, env_extra: dict) -> str:
 
 PROBE = ("import os, icr_jax; from icr_jax.xla_flags import native_loops; "
          "print(repr((os.environ.get('XLA_FLAGS'), native_loops())))")
-
-
-def test_request_sets_the_option_before_jax_starts():
-    flags, native = eval(_run(PROBE, {}))
-    assert flags == f"--xla_backend_extra_options={xla_flags.OPTION}={xla_flags.THRESHOLD}"
-    assert native is True
-
-
-def test_request_merges_into_existing_backend_options():
-    flags, native = eval(_run(PROBE, {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_fold_all_constants=1 "
-                                                   "--xla_force_host_platform_device_count=2"}))
-    assert flags == (f"--xla_backend_extra_options=xla_cpu_fold_all_constants=1,{xla_flags.OPTION}="
-                     f"{xla_flags.THRESHOLD} --xla_force_host_platform_device_count=2")
-    assert native is True
 
 
 def test_request_leaves_a_users_own_setting_alone():
@@ -114,8 +99,9 @@ def test_native_kernel_is_one_native_call():
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), (0.2, 6, 4), (0.8, 10, 5)])
+@pytest.mark.parametrize("dtype", [np.float32, pytest.param(np.float64, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), pytest.param(0.2, 6, 4, marks=pytest.mark.slow),
+                                         pytest.param(0.8, 10, 5, marks=pytest.mark.slow)])
 def test_native_equals_lanes(dtype, mu, L, seed):
     Wd, nbd, seeds, table, ov, band = _problems("cup", mu, L, 12, seed, dtype)
     for optimistic in (True, False):
@@ -129,6 +115,7 @@ def test_native_equals_lanes(dtype, mu, L, seed):
             assert np.asarray(b.member).sum() > len(seeds)        # regions grew beyond the seeds
 
 
+@pytest.mark.slow
 def test_native_overflow_matches_lanes():
     # a queue far too small: both kernels flag the same problems (the caller re-allocates)
     Wd, nbd, seeds, table, ov, band = _problems("cup", 0.8, 8, 6, 7, np.float64)
@@ -140,7 +127,8 @@ def test_native_overflow_matches_lanes():
     np.testing.assert_array_equal(np.asarray(a.overflow), np.asarray(b.overflow))
 
 
-@pytest.mark.parametrize("name, mu, L", [("cup", 0.5, 8), ("Fish_5k", 0.8, 6), ("sphere", 0.3, 4)])
+@pytest.mark.parametrize("name, mu, L", [("cup", 0.5, 8), pytest.param("Fish_5k", 0.8, 6, marks=pytest.mark.slow),
+                                         pytest.param("sphere", 0.3, 4, marks=pytest.mark.slow)])
 def test_batch_native_equals_lanes_and_compute_icr(name, mu, L):
     obj = icr_obj(name)
     c = icr.Frictional(mu=mu, edges=L, centre_wrench=True)
@@ -154,6 +142,7 @@ def test_batch_native_equals_lanes_and_compute_icr(name, mu, L):
         assert [set(map(int, x)) for x in r.regions] == [set(map(int, x)) for x in b.regions[i]]
 
 
+@pytest.mark.slow
 def test_batch_native_after_reallocation():
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.8, edges=8, centre_wrench=True)

@@ -66,6 +66,7 @@ def _icr(model, center, desc, grasp, tws, test, explore, **kw):
 
 # ----------------------------------------------------------------------------- inclusions
 
+@pytest.mark.slow
 def test_region_inclusions(shared):
     @settings(max_examples=5, **PROFILE)
     @given(case=cases, kind=st.sampled_from(["sphere", "insphere", "discrete"]))
@@ -101,6 +102,7 @@ def _contains(pts, tws, tol=1e-10):
     return bool((A @ T.T + b[:, None]).min() >= -tol), len(b)
 
 
+@pytest.mark.slow
 def test_sampled_grasps_contain_the_tws(shared):
     stats = {"hulls": 0, "qhull_errors": 0, "examples": 0}
 
@@ -199,8 +201,9 @@ def _tag(c):
     return f"{c['model']} center={c['center']} {c['contact']} {c['grasp']} tws={c['tws'][0]} {c['test']}/{c['explore']}"
 
 
+@pytest.mark.slow
 def test_device_float64_matches_float32(shared):
-    """compute_icr(dtype="float64") (x64 is on in this session) gives the default float32 regions."""
+    """compute_icr(dtype="float64") (x64 is on in the test process) gives the default float32 regions."""
     if "dtype" not in inspect.signature(icr.compute_icr).parameters:
         pytest.skip("compute_icr has no dtype option: the float32 path is tested by the subprocess test")
     for c in _f32_cases():
@@ -211,6 +214,7 @@ def test_device_float64_matches_float32(shared):
         assert not diff, f"float32 vs float64 device on {_tag(c)}: {diff}"
 
 
+@pytest.mark.slow
 def test_x64_disabled_matches_enabled(shared):
     """A user without jax_enable_x64 (a subprocess with JAX_ENABLE_X64=0, checked to compute in
     float32) gets the same regions as this float64-enabled session."""

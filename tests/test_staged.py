@@ -153,7 +153,7 @@ def test_staged_equals_dense_on_cup_zones(test, dtype):
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
     """A wide band leaves many candidates undecided, the padded sentinel candidate (wrench 0,
     G = e on every column) among them; what is decided must still be exact."""
@@ -214,6 +214,7 @@ def test_interior_point_certificates_match_highs(dtype):
 L_, Z_, R_, M_, K_, C_ = 2, 3, 12, 4, 6, 6
 
 
+@pytest.mark.slow
 @settings(max_examples=25, **SETTINGS)
 @given(seed=st.integers(0, 2 ** 32 - 1), test=st.sampled_from(["primitive", "lp"]),
        key_rows=st.sampled_from([2, R_]), pad_frac=st.sampled_from([0.0, 0.3, 0.8]), pad_zone=st.booleans(),
@@ -273,7 +274,7 @@ def _hand_made_zones(test):
 
 
 @pytest.mark.parametrize("key_rows", [2, R_])
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_hand_made_zones(test, key_rows):
     """A column violating every key row does not fail a zone that another column, or a mix of
     two, satisfies (same shapes as the synthetic test: its kernels are reused)."""
@@ -391,8 +392,8 @@ def _plain_random_grasps(obj, contact, n_fingers, count, seed, min_radius=1e-10)
     return np.array(out, np.int64).reshape(count, n_fingers)
 
 
-@pytest.mark.parametrize("seed", [0, 7])
-@pytest.mark.parametrize("mu", [0.2, 0.8])
+@pytest.mark.parametrize("seed", [0, pytest.param(7, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("mu", [0.2, pytest.param(0.8, marks=pytest.mark.slow)])
 def test_random_grasps_equal_plain_loop(mu, seed):
     obj = icr_obj("cup")
     c = icr.Frictional(mu, 8)
@@ -454,7 +455,7 @@ def _batch_case():
     return obj, c, grasps, hulls
 
 
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_batch_with_hulls_equals_without(test):
     obj, c, grasps, hulls = _batch_case()
     a = icr.compute_icr_batch(obj, grasps, c, test=test, batch_size=16)
@@ -623,6 +624,7 @@ def test_small_groups_on_big_meshes_run_unpadded(monkeypatch):
     assert calls == [4]                                              # 4 grasps, not 64
 
 
+@pytest.mark.slow
 def test_prepared_reused_across_tests():
     """prepared= (prepare_batch once) gives the regions of the plain calls for both tests, and
     is refused for other grasps, another contact model or another TWS."""

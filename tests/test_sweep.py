@@ -165,6 +165,7 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     assert _result_files(out) == _result_files(reference)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra, field", [(["--seed", "4"], "seed"), (["--mu", "0.6"], "mu"),
                                           (["--chunk-size", "3"], "chunk_size"), (["--test", "lp"], "test")])
 def test_other_arguments_are_refused(reference, extra, field):
@@ -295,6 +296,7 @@ def test_screen_changes_no_grasp(mu):
 
 # ----------------------------------------------------------------------------- determinism
 
+@pytest.mark.slow
 def test_same_inputs_same_bytes(tmp_path):
     cup = data.cup()
     a = sweep.run_sweep(cup, tmp_path / "a", count=3, seed=11, chunk_size=3, test="lp")
@@ -311,6 +313,7 @@ def test_same_inputs_same_bytes(tmp_path):
 
 # every (model, test, dtype) is a kernel compile of seconds: the cup gets both tests, the other
 # two models one each (tests/test_properties.py compares the dtypes more widely)
+@pytest.mark.slow
 @pytest.mark.parametrize("model, test", [("cup", "primitive"), ("cup", "lp"), ("Fish_5k", "lp"),
                                          ("sphere", "primitive")])
 def test_float32_and_float64_give_the_same_regions(model, test, shared):

@@ -1,6 +1,5 @@
 """Task wrench spaces from the object (OWS_D, gravity, Minkowski sums) and the paper's Sec. IV-B
 example (Krug et al. 2010: cup, primitive test, mu = 0.8, L = 8, F_G = 10, F_D = 0.6, F_grav = 1.5)."""
-import os
 import time
 import warnings
 
@@ -18,8 +17,8 @@ from icr_jax.errors import InvalidTaskError  # noqa: E402
 from icr_jax.task import best_containing_grasp, hull_vertices  # noqa: E402
 from icr_jax.tws import epsilon  # noqa: E402
 
-MODELS = os.environ.get("ICR_MODELS", "/work/shared/models")
-CUP = os.path.join(MODELS, "cup.obj")
+from conftest import model_path  # noqa: E402
+
 # The Sec. IV-B grasp: best_containing_grasp(cup, contact, tws, candidates=1000, seed=0), i.e. among
 # the first 1000 random 4-vertex grasps (seed 0) that are force closure and contain the TWS, the one
 # with the largest margin min_h (b_h - eps_h); it is candidate 299 (100 of the 1000 contain the TWS).
@@ -37,9 +36,7 @@ def ellipsoid():
 
 @pytest.fixture(scope="module")
 def cup():
-    if not os.path.exists(CUP):
-        pytest.skip("cup.obj not available")
-    return icr.load_object(CUP, center="mass")
+    return icr.load_object(model_path("cup"), center="mass")
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +96,7 @@ def test_ows_reduction_keeps_the_hull(ellipsoid):
     assert not np.any(np.all(red == 0, axis=1))
 
 
+@pytest.mark.slow
 def test_discrete_eps_equals_bruteforce(ellipsoid):
     """eps of the reduced DiscreteTWS = brute-force max over every unreduced wrench, for real GWS
     facets and for random directions."""
@@ -193,6 +191,7 @@ def test_flat_ows_sphere_about_centre():
 
 # ----------------------------------------------------------------------------- Minkowski sums
 
+@pytest.mark.slow
 def test_minkowski_with_zero_is_identity(ellipsoid):
     for obj in (ellipsoid, icr.ellipse()):
         t = icr.ows_tws(obj, force=0.6, gravity=1.5)
@@ -240,6 +239,7 @@ def test_minkowski_guard_and_validation():
 
 # ----------------------------------------------------------------------------- monotonicity
 
+@pytest.mark.slow
 def test_larger_tasks_never_give_larger_regions(cup_setup):
     cup, contact, _ = cup_setup
     tasks = [icr.ows_tws(cup, force=0.3, contact=contact),                 # nested: each contains
