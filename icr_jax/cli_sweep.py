@@ -51,7 +51,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     x.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the chunks on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
     c = p.add_argument_group("conditions (each option with several values spans the grid)")
-    c.add_argument("--contact", nargs="+", choices=("frictional", "frictionless", "soft"), default=["frictional"])
+    c.add_argument("--contact", nargs="+", choices=("frictional", "frictionless", "soft"), default=["frictional"],
+                   help="contact models (default: frictional)")
     c.add_argument("--mu", nargs="+", type=_number("float", 0.0), default=[0.5], metavar="MU",
                    help="friction coefficients (frictional, soft; default: 0.5)")
     c.add_argument("--edges", nargs="+", type=_number("int", 3), default=[8], metavar="L",
@@ -64,10 +65,14 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="drop the centre column (0, 0, F) before the L cone edges")
     c.add_argument("--tws", choices=("insphere", "sphere"), default="insphere",
                    help="'insphere': SCALE x the grasp's insphere radius; 'sphere': radius RADIUS")
-    c.add_argument("--scale", nargs="+", type=_number("float", 0.0, 1.0), default=[0.75], metavar="SCALE")
-    c.add_argument("--radius", nargs="+", type=_number("float", 0.0), default=[1e-3], metavar="RADIUS")
-    c.add_argument("--test", nargs="+", choices=("primitive", "lp", "roa"), default=["primitive"])
-    c.add_argument("--explore", nargs="+", choices=("connected", "all"), default=["connected"])
+    c.add_argument("--scale", nargs="+", type=_number("float", 0.0, 1.0), default=[0.75], metavar="SCALE",
+                   help="insphere TWS: fractions of each grasp's GWS insphere radius (default: 0.75)")
+    c.add_argument("--radius", nargs="+", type=_number("float", 0.0), default=[1e-3], metavar="RADIUS",
+                   help="sphere TWS: radii in the scaled wrench space (default: 1e-3)")
+    c.add_argument("--test", nargs="+", choices=("primitive", "lp", "roa"), default=["primitive"],
+                   help="inclusion tests, run on the same grasps (default: primitive)")
+    c.add_argument("--explore", nargs="+", choices=("connected", "all"), default=["connected"],
+                   help="region exploration modes (default: connected)")
     c.add_argument("--x64", action="store_true", help="run JAX in float64 (the regions are the same)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
