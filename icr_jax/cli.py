@@ -15,7 +15,8 @@ time and is listed in :data:`EXTENSION_MODULES`, which ``main`` imports when it 
 option groups used by ``compute`` (:func:`add_model_arguments`, :func:`add_contact_arguments`,
 :func:`add_tws_arguments`, :func:`add_test_arguments`, :func:`add_output_arguments`) and their
 readers (:func:`load_model`, :func:`contact_from_args`, :func:`tws_from_args`) are public so
-that other subcommands take the same options with the same spelling.
+that other subcommands take the same options with the same spelling.  What ``compute`` prints
+and saves is in :mod:`icr_jax.cli_report`.
 """
 from __future__ import annotations
 
@@ -26,9 +27,9 @@ import json
 import math
 import os
 import sys
-import textwrap
-import time
 from typing import Callable, NamedTuple, Optional, Sequence
+
+from .cli_report import _out, in_numbering, print_summary, write_json
 
 __all__ = ["main", "build_parser", "register_command", "COMMANDS", "EXTENSION_MODULES", "CLIError",
            "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
@@ -252,89 +253,6 @@ def parse_views(text: str) -> tuple:
     return views
 
 
-def write_json(path: str, payload: dict) -> None:
-    """Write ``payload`` as JSON, creating parent directories."""
-    parent = os.path.dirname(os.path.abspath(path))
-    os.makedirs(parent, exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(payload, fh, indent=1)
-        fh.write("\n")
-    os.replace(tmp, path)
-
-
-def _out(args, text: str = "") -> None:
-    if not getattr(args, "quiet", False):
-        print(text)
-
-
-def _ids_text(ids, width: int = 96, max_lines: int = 4, indent: str = "      ") -> str:
-    lines = textwrap.wrap(" ".join(str(int(i)) for i in ids), width=width - len(indent))
-    if len(lines) > max_lines:
-        shown = " ".join(lines[:max_lines]).split()
-        lines = lines[:max_lines]
-        lines[-1] += f" ... (+{len(ids) - len(shown)} more)"
-    return "\n".join(indent + ln for ln in lines)
-
-
-def _describe_contact(c: dict) -> str:
-    if c.get("kind") == "frictionless":
-        return f"frictionless, F={c.get('force')}"
-    s = f"{c.get('kind')} mu={c.get('mu')}, L={c.get('edges')}{' + centre' if c.get('centre_wrench') else ''}"
-    if c.get("kind") == "soft_finger":
-        s += f", mu_t={c.get('mu_t')}"
-    return s + f", F={c.get('force')}"
-
-
-def _describe_tws(t: dict, radius) -> str:
-    if t.get("kind") == "insphere":
-        r = f" = {radius:.4g}" if radius is not None else ""
-        return f"ball of {t.get('scale')} x GWS insphere radius{r}"
-    if t.get("kind") == "sphere":
-        return f"ball of radius {t.get('radius'):g}"
-    return str(t.get("kind"))
-
-
-def print_summary(args, obj, payload: dict) -> None:
-    """The readable account of one result (``ICRResult.to_json()`` layout)."""
-    if getattr(args, "quiet", False):
-        return
-    c = payload.get("conditions", {})
-    o = c.get("origin_point")
-    origin = c.get("origin", "?") + (f" ({', '.join(f'{x:.4g}' for x in o)} in file coordinates)" if o else "")
-    _out(args, f"{c.get('model', obj.name)}: {obj.num_points} vertices, {len(obj.faces)} faces; "
-               f"torque origin {origin}; lambda = {c.get('lambda', obj.lam):.6g}")
-    _out(args, f"contact {_describe_contact(c.get('contact', {}))}; TWS "
-               f"{_describe_tws(c.get('tws', {}), payload.get('tws_radius'))}; test {c.get('test')}, "
-               f"explore {c.get('explore')}, {c.get('dtype')}")
-    ir = payload.get("insphere_radius")
-    _out(args, f"GWS: {payload.get('num_facets')} facets, insphere radius "
-               f"{ir:.6g} ({payload.get('qhull_options')})" if ir is not None else "GWS: none")
-    grasp = c.get("grasp", [])
-    from .analysis import display_units
-
-    unit, k = display_units(obj)
-    areas, radii = payload.get("areas") or [], payload.get("radii") or []
-    if payload.get("numbering") == "file" and obj.welded:
-        _out(args, "  (vertex ids in the file's numbering)")
-    for n, r in enumerate(payload["regions"]):
-        seed = grasp[n] if n < len(grasp) else "?"
-        a = areas[n] if n < len(areas) else None
-        rad = radii[n] if n < len(radii) else None
-        size = (f", area {a * k * k:.4g} {unit + '^2' if unit else 'units^2'}" if a is not None else "") + \
-               (f", radius {rad * k:.4g} {unit or 'units'}" if rad is not None else
-                (", radius: the whole body" if n < len(radii) and payload.get("status") == "ok" else ""))
-        _out(args, f"  finger {n + 1}  seed {seed:>6}  {len(r):5d} vertices{size}:")
-        _out(args, _ids_text(r))
-    t = payload.get("timing_s", {})
-    extra = ""
-    if payload.get("host_decisions"):
-        extra = f"; {payload['host_decisions']} re-decided on the host, {payload.get('lp_solves', 0)} LP solves"
-    _out(args, f"{payload.get('num_points')} ICR points in {t.get('total', float('nan')):.3f} s "
-               f"(hull {t.get('hull', 0):.3f} s, kernel {t.get('kernel', 0):.3f} s incl. compile, "
-               f"host {t.get('host', 0):.3f} s){extra}")
-
-
 # ----------------------------------------------------------------------------- compute
 
 def _configure_compute(p: argparse.ArgumentParser) -> None:
@@ -375,20 +293,6 @@ def _run_compute(args: argparse.Namespace) -> int:
         _render(obj, res, args.png, views, args.dpi, args.title)
         _out(args, f"wrote {args.png}")
     return 0
-
-
-def in_numbering(obj, payload: dict, ids: str) -> dict:
-    """The to_json payload with its regions and grasp in numbering ``ids`` ("file" or "object")."""
-    from .analysis import file_regions
-
-    payload["numbering"] = ids
-    payload.setdefault("conditions", {})["numbering"] = ids
-    if ids == "file":
-        c = payload["conditions"]
-        if c.get("grasp") is not None:
-            c["grasp"] = [int(x) for x in obj.to_file_ids(c["grasp"])]
-        payload["regions"] = [[int(v) for v in r] for r in file_regions(obj, payload["regions"])]
-    return payload
 
 
 def _render(obj, result, path, views, dpi, title):
@@ -492,8 +396,8 @@ def split_host_cpu(n=None) -> bool:
 
     On a CPU one device runs a growth kernel on about one core (its loop of small steps is not
     split by XLA's thread pool); compute_icr_batch spreads the finger problems over all local
-    devices, so with one device per core every core runs kernels (bench/host_devices.py has the
-    measurements; the bench scripts call this too).  Returns whether the flag was set: not when
+    devices, so with one device per core every core runs kernels (bench/host_devices.py compares
+    the two; the bench scripts call this too).  Returns whether the flag was set: not when
     ``n`` <= 1, when XLA_FLAGS already names a device count, or when JAX's backend has started
     in this process (the flag would be ignored; e.g. ``cli.main`` called from a program that
     used JAX already).
