@@ -9,7 +9,8 @@
 
 Both accept an :class:`~icr_jax.result.ICRResult`, the dict of ``ICRResult.to_json()`` (what
 ``icr-jax compute --json`` writes), or any object with ``regions`` and ``grasp``.  Planar
-objects (``obj.dim == 2``) are drawn as a polygon in 2-D.
+objects (``obj.dim == 2``) are drawn as a polygon in 2-D.  The camera views (:data:`VIEWS`,
+:func:`region_views`) are chosen in :mod:`icr_jax.plot_views`.
 """
 from __future__ import annotations
 
@@ -21,20 +22,10 @@ import numpy as np
 
 from .analysis import display_units, region_areas, region_measures, regions_as_masks
 from .errors import InvalidOptionError
+from .plot_views import VIEWS, _camera_axes, _panel_height, _view_dir, region_views, resolve_views
 
 __all__ = ["render_png", "render_figure", "show", "plotly_figure", "VIEWS", "region_colours", "region_views"]
 
-#: Named camera directions (elevation, azimuth) in degrees, matplotlib's convention: the camera
-#: looks from the direction (cos e cos a, cos e sin a, sin e) towards the object (z is up).
-VIEWS = {
-    "front": (8.0, -90.0),    # from -y
-    "back": (8.0, 90.0),      # from +y
-    "side": (8.0, 0.0),       # from +x
-    "left": (8.0, 180.0),     # from -x
-    "top": (89.9, -90.0),     # from +z
-    "bottom": (-89.9, -90.0),  # from -z
-    "iso": (28.0, -55.0),
-}
 
 _MESH_RGB = np.array([0.80, 0.80, 0.82])
 # colour-blind friendly, distinct from the grey mesh (Okabe-Ito, then tab10 extras)
@@ -111,48 +102,7 @@ def _default_title(obj, conds, regions):
     return " · ".join(parts)
 
 
-# ----------------------------------------------------------------------------- 3-D geometry
-
-def _view_dir(elev: float, azim: float) -> np.ndarray:
-    e, a = np.radians(elev), np.radians(azim)
-    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-
-
-def region_views(obj, regions, grasp=None) -> list:
-    """One (elev, azim) view per non-empty region, looking at it along its mean outward normal.
-
-    The camera sits on the side the region faces (against the mean of its vertices' inward
-    normals), so every region is seen face on.  Regions whose normals cancel are looked at from
-    the direction of their centre as seen from the origin.
-    """
-    out = []
-    for n, r in enumerate(regions):
-        r = np.asarray(r, dtype=np.int64).reshape(-1)
-        if r.size == 0:
-            continue
-        d = -obj.normals[r].mean(axis=0)
-        if np.linalg.norm(d) < 1e-9:
-            d = obj.points[r].mean(axis=0)
-        if np.linalg.norm(d) < 1e-12:
-            d = np.array([0.0, -1.0, 0.0])
-        d = d / np.linalg.norm(d)
-        elev = float(np.degrees(np.arcsin(np.clip(d[2], -0.9998, 0.9998))))
-        azim = float(np.degrees(np.arctan2(d[1], d[0])))
-        out.append((f"finger {n + 1}", (elev, azim)))
-    return out or [_resolve_view(v) for v in ("front", "side", "top")]
-
-
-def _resolve_view(v):
-    if isinstance(v, str):
-        if v not in VIEWS:
-            raise InvalidOptionError(f"unknown view {v!r}; use one of {', '.join(VIEWS)} or an (elev, azim) pair")
-        return v, VIEWS[v]
-    try:
-        elev, azim = (float(x) for x in v)
-    except Exception:
-        raise InvalidOptionError(f"a view is a name ({', '.join(VIEWS)}) or an (elev, azim) pair, got {v!r}") from None
-    return f"elev {elev:g}°, azim {azim:g}°", (elev, azim)
-
+# ----------------------------------------------------------------------------- drawing
 
 def _outward_face_normals(P, faces, inward):
     """(F, 3) unit outward face normals, oriented against the mean inward vertex normal."""
@@ -193,27 +143,6 @@ def _visible(P, faces, pts, d, eps):
     return out
 
 
-def _camera_axes(elev, azim):
-    """(right, up) unit vectors of the image plane for a camera at (elev, azim)."""
-    d = _view_dir(elev, azim)
-    up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
-    right = np.cross(up, d)
-    right /= np.linalg.norm(right)
-    return right, np.cross(d, right)
-
-
-def _panel_height(P, views):
-    """Panel height / width that fits the mesh's bounding box in every view (0.6 .. 1)."""
-    lo, hi = P.min(0), P.max(0)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    ratio = 0.0
-    for elev, azim in views:
-        right, up = _camera_axes(elev, azim)
-        w = np.ptp(corners @ right)
-        h = np.ptp(corners @ up)
-        ratio = max(ratio, h / max(w, 1e-300))
-    return float(np.clip(ratio + 0.12, 0.6, 1.0))
-
 
 def _face_labels(faces, regions, S):
     """(F,) int: index of the first region holding all three vertices of each face, -1 if none."""
@@ -226,38 +155,32 @@ def _face_labels(faces, regions, S):
     return lab
 
 
-def _draw_3d(fig, ax_rect, obj, regions, grasp, colours, view, label, marker_scale, zoom=1.12):
-    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the projection)
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+def _face_rgb(obj, lab, colours, view):
+    """(F, 3) face colours: region colour (grey elsewhere) times Lambert shading for ``view``.
 
-    P = obj.points
-    faces = obj.faces
+    The light comes from the camera's upper left, the same for every view.
+    """
     elev, azim = view
     d = _view_dir(elev, azim)
-    ax = fig.add_axes(ax_rect, projection="3d", computed_zorder=False)
-    ax.set_proj_type("ortho")
-    ax.view_init(elev=elev, azim=azim)
-
-    # Lambert shading with a light from the camera's upper left, the same for every view
     right, up2 = _camera_axes(elev, azim)
     light = d + 0.45 * up2 - 0.35 * right
     light /= np.linalg.norm(light)
-    fn = _outward_face_normals(P, faces, obj.normals)
+    fn = _outward_face_normals(obj.points, obj.faces, obj.normals)
     lam = np.clip(fn @ light, 0.0, 1.0)
     # faces turned away from the light still get some of it (two-sided, dimmer): the cup's
     # inner wall seen from above is lit from behind
     lam = np.maximum(lam, 0.45 * np.clip(-(fn @ light), 0.0, 1.0))
     shade = 0.35 + 0.65 * lam
-    lab = _face_labels(faces, regions, obj.num_points)
-    base = np.tile(_MESH_RGB, (len(faces), 1))
+    base = np.tile(_MESH_RGB, (len(obj.faces), 1))
     for n, c in enumerate(colours):
         base[lab == n] = _hex_rgb(c)
-    rgb = np.clip(base * shade[:, None], 0, 1)
-    coll = Poly3DCollection(P[faces], facecolors=rgb, edgecolors="none", linewidths=0.0)
-    coll.set_antialiased(False)  # no hairline seams between faces
-    ax.add_collection3d(coll)
+    return np.clip(base * shade[:, None], 0, 1)
 
-    # region vertices (small) and seeds (large): filled where visible, hollow where occluded
+
+def _draw_markers_3d(ax, obj, regions, grasp, lab, colours, d, marker_scale):
+    """Region vertices (small) and seeds (large): filled where visible from ``d``, seeds hollow
+    where occluded."""
+    P, faces = obj.points, obj.faces
     size = float(np.linalg.norm(P.max(0) - P.min(0)))
     eps = 1e-6 * size
     for n, r in enumerate(regions):
@@ -284,6 +207,23 @@ def _draw_3d(fig, ax_rect, obj, regions, grasp, colours, view, label, marker_sca
         else:
             ax.scatter(*p, s=70 * marker_scale, facecolors="none", edgecolors=colours[n], marker="o",
                        linewidths=1.3, linestyle="--", alpha=0.8, depthshade=False, zorder=4)
+
+
+def _draw_3d(fig, ax_rect, obj, regions, grasp, colours, view, label, marker_scale, zoom=1.12):
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the projection)
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    P = obj.points
+    elev, azim = view
+    ax = fig.add_axes(ax_rect, projection="3d", computed_zorder=False)
+    ax.set_proj_type("ortho")
+    ax.view_init(elev=elev, azim=azim)
+    lab = _face_labels(obj.faces, regions, obj.num_points)
+    coll = Poly3DCollection(P[obj.faces], facecolors=_face_rgb(obj, lab, colours, view), edgecolors="none",
+                            linewidths=0.0)
+    coll.set_antialiased(False)  # no hairline seams between faces
+    ax.add_collection3d(coll)
+    _draw_markers_3d(ax, obj, regions, grasp, lab, colours, _view_dir(elev, azim), marker_scale)
 
     lo, hi = P.min(0), P.max(0)
     ext = np.maximum(hi - lo, 1e-3 * float((hi - lo).max()))
@@ -358,8 +298,6 @@ def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: O
     """A ``matplotlib.figure.Figure`` (Agg canvas, no pyplot) of the regions; see :func:`render_png`."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     regions, grasp, conds = _unpack(result)
     _check_ids(obj, regions, grasp)
@@ -367,14 +305,7 @@ def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: O
     if len(colours) < len(regions):
         raise InvalidOptionError(f"{len(regions)} regions need {len(regions)} colours, got {len(colours)}")
     planar = obj.dim == 2
-    if planar:
-        resolved = [("plane", None)]
-    elif isinstance(views, str) and views == "regions":
-        resolved = region_views(obj, regions, grasp)
-    else:
-        resolved = [_resolve_view(v) for v in views]
-    if not resolved:
-        raise InvalidOptionError("views must name at least one view")
+    resolved = resolve_views(obj, regions, grasp, views)
     k = len(resolved)
     pin = panel_inches * (1.5 if planar else 1.0)
     W = max(pin * k, 6.0)
@@ -397,12 +328,24 @@ def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: O
             _draw_2d(fig, rect, obj, regions, grasp, colours, marker_scale)
         else:
             _draw_3d(fig, rect, obj, regions, grasp, colours, view, label, marker_scale)
-    handles = []
+    fig.legend(handles=_legend_handles(obj, result, regions, grasp, colours, planar), loc="lower center",
+               ncol=ncol, fontsize=8.5, frameon=False, bbox_to_anchor=(0.5, 0.0), borderaxespad=0.3,
+               handletextpad=0.5, columnspacing=1.5)
+    _add_title(fig, title if title is not None else _default_title(obj, conds, regions), W, H, title_h, legend_h)
+    return fig
+
+
+def _legend_handles(obj, result, regions, grasp, colours, planar) -> list:
+    """One legend entry per region (seed, size, area, radius), plus the hidden-seed marker in 3-D."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     if (grasp >= 0).all():
         areas, radii = region_measures(obj, result)
     else:   # no seeds: no radii
         areas, radii = region_areas(obj, regions_as_masks(obj, regions)), np.full(len(regions), np.nan)
     unit, k_len = display_units(obj)
+    handles = []
     for n, r in enumerate(regions):
         seed = f"seed {int(grasp[n])}, " if grasp[n] >= 0 else ""
         handles.append(Patch(facecolor=colours[n], edgecolor="black",
@@ -412,11 +355,14 @@ def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: O
     if not planar:
         handles.append(Line2D([], [], marker="o", ls="none", mfc="none", mec="0.3", ms=9,
                               label="seed hidden in this view"))
-    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8.5, frameon=False,
-               bbox_to_anchor=(0.5, 0.0), borderaxespad=0.3, handletextpad=0.5, columnspacing=1.5)
-    text = title if title is not None else _default_title(obj, conds, regions)
+    return handles
+
+
+def _add_title(fig, text, W, H, title_h, legend_h) -> None:
+    """The figure title, wrapped to the figure's width; a wrapped title makes the figure taller
+    and moves the panels down (``W``, ``H``, ``title_h``, ``legend_h`` in inches)."""
     lines = textwrap.wrap(text, width=max(20, int(W * 10.5))) or [""]
-    if len(lines) > 1:  # make room for a wrapped title
+    if len(lines) > 1:
         H += 0.2 * (len(lines) - 1)
         fig.set_size_inches(W, H)
         top = 1.0 - (title_h + 0.2 * (len(lines) - 1)) / H
@@ -425,7 +371,6 @@ def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: O
             x, _, w, _ = ax.get_position().bounds
             ax.set_position((x, bottom, w, top - bottom))
     fig.suptitle("\n".join(lines), fontsize=11, y=1.0 - 0.12 / H, va="top")
-    return fig
 
 
 def _measure(x: float, unit: str) -> str:
