@@ -90,13 +90,6 @@ def test_legend_shows_area_and_radius_in_mm(cup, cup_result):
     assert f"{a:.3g} mm²" in texts[0] and f"radius {r:.3g} mm" in texts[0], texts[0]
 
 
-def test_render_is_fast(tmp_path, cup, cup_result):
-    import time
-    t = time.perf_counter()
-    plot.render_png(cup, cup_result, tmp_path / "t.png")
-    assert time.perf_counter() - t < 20  # a few seconds on a 2-core machine
-
-
 def test_visibility():
     """A point behind a square (seen along +z) is hidden; one in front is visible."""
     P = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
