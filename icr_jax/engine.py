@@ -139,6 +139,7 @@ class Engine:
       registry: the kernel shapes compiled (``registry.shapes()``: ShapeKeys).
       buffers: host buffers kept between runs.
       last_calls: the kernel calls of the latest run (schedule.Call), as planned.
+      wrenches: (S, M, K) float64 read-only primitive wrenches (``wrench_table``), computed once.
     Use as a context manager, or call ``close()``, to stop its threads at once.
     """
 
@@ -149,6 +150,7 @@ class Engine:
         self.contact = default_contact() if contact is None else contact
         self.method = Method.of(method)
         check_options(self.contact, default_tws(), "primitive", "connected", self.method.strategy, obj)
+        self.wrenches = wrench_table(obj, self.contact)  # (S, M, K) float64, read-only
         S = obj.num_points
         self.max_queue = min(S, self.method.max_queue_capacity or S)
         self._Q = min(self.method.queue_capacity or min(S, 2048), self.max_queue)
@@ -191,7 +193,7 @@ class Engine:
         with self._lock:
             hit = self._tables.get(key)
         if hit is None:
-            hit = device_tables(self.obj, self.contact, dtype)
+            hit = device_tables(self.obj, self.contact, dtype, self.wrenches)
             with self._lock:
                 self._tables.setdefault(key, hit)
         return hit
@@ -226,9 +228,9 @@ class Engine:
         tws = default_tws() if tws is None else tws
         threads = host_threads(self.method.threads)
         if threads == 1:
-            return list(prepare_stream(self.obj, grasps, self.contact, tws, hulls))
+            return list(prepare_stream(self.obj, grasps, self.contact, tws, hulls, wrenches=self.wrenches))
         with self._pools.lease("qhull", threads) as pool:
-            return list(prepare_stream(self.obj, grasps, self.contact, tws, hulls, pool, threads))
+            return list(prepare_stream(self.obj, grasps, self.contact, tws, hulls, pool, threads, self.wrenches))
 
     def icr(self, grasp, tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
             explore: str = "connected", throw: bool = True, dtype=None) -> ICRResult:
@@ -249,12 +251,11 @@ class Engine:
         return self._run(grasps, tws, test, explore, throw, dtype, hulls, prepared)[0]
 
     def _stream(self, g, tws, hulls, prepared, threads: int, pool):
-        W64 = wrench_table(self.obj, self.contact)
         if prepared is not None:
             if hulls is not None:
                 raise InvalidOptionError("give hulls or prepared, not both")
-            return iter(check_prepared(self.obj, prepared, W64, g, tws))
-        return prepare_stream(self.obj, g, self.contact, tws, hulls, pool, threads)
+            return iter(check_prepared(self.obj, prepared, self.wrenches, g, tws))
+        return prepare_stream(self.obj, g, self.contact, tws, hulls, pool, threads, self.wrenches)
 
     def _run(self, grasps, tws, test, explore, throw, dtype, hulls, prepared):
         t_start = time.perf_counter()
@@ -262,8 +263,7 @@ class Engine:
         check_options(self.contact, tws, test, explore, self.method.strategy, self.obj)
         dtype = float_dtype(dtype)
         g = check_grasps(self.obj, grasps)
-        runner = Runner(self, test, explore, dtype, g.shape[1], self.tables(dtype),
-                        wrench_table(self.obj, self.contact))
+        runner = Runner(self, test, explore, dtype, g.shape[1], self.tables(dtype), self.wrenches)
         threads = host_threads(self.method.threads)
         with self._pools.lease("qhull", threads) as pool, self._pools.lease("kernel", 1) as device:
             t0 = time.perf_counter()

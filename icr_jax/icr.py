@@ -184,11 +184,12 @@ def float_dtype(dtype=None):
     raise InvalidOptionError(f"dtype must be float32 or float64, got {dtype!r}")
 
 
-def device_tables(obj: GraspObject, contact: ContactModel, dtype):
+def device_tables(obj: GraspObject, contact: ContactModel, dtype, wrenches: Optional[np.ndarray] = None):
     """(W (S+1, M, K), nbr (S+1, D) int32, wrench scale) on the device: the wrench and neighbour
-    tables with a sentinel row S (zero wrenches; neighbours all S).  Not cached here: an
-    :class:`~icr_jax.engine.Engine` keeps its own."""
-    W64 = wrench_table(obj, contact)
+    tables with a sentinel row S (zero wrenches; neighbours all S).  ``wrenches``: the caller's
+    float64 ``wrench_table(obj, contact)`` (S, M, K), computed here when None.  Not cached
+    here: an :class:`~icr_jax.engine.Engine` keeps its own."""
+    W64 = wrench_table(obj, contact) if wrenches is None else wrenches
     S, M, K = W64.shape
     Wp = np.concatenate([W64, np.zeros((1, M, K))], axis=0)
     nb = obj.neighbor_table()

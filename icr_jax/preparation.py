@@ -177,14 +177,15 @@ def _finish(W64: np.ndarray, tws: TaskWrenchSpace, ids, hull, seconds: float) ->
 
 
 def prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWrenchSpace, hulls=None,
-                   pool: Optional[Executor] = None, threads: int = 1):
+                   pool: Optional[Executor] = None, threads: int = 1, wrenches: Optional[np.ndarray] = None):
     """The PreparedGrasp of each row of ``grasps``, in row order, as ``pool`` (``threads``
     workers; None: the calling thread alone) delivers them.  An iterator: the caller starts on
     the first grasps while Qhull runs on the next.  The arguments are checked at once, before
-    the first grasp is prepared.
+    the first grasp is prepared.  ``wrenches``: the caller's ``wrench_table(obj, contact)``
+    (S, M, K) float64, computed here when None.
     """
     check_object(obj)
-    W64 = wrench_table(obj, contact)
+    W64 = wrench_table(obj, contact) if wrenches is None else wrenches
     g = check_grasps(obj, grasps)
     ok = _rows_ok(obj, g)
     hulls = _check_hulls(obj, hulls, W64, g, ok)

@@ -65,11 +65,20 @@ def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory):
         raise InvalidOptionError(f"hull_memory must be an integer >= 0 (bytes) or None, got {hull_memory!r}")
 
 
+def _check_wrenches(obj, contact, W) -> np.ndarray:
+    W = np.asarray(W)
+    want = (obj.num_points, contact.num_columns(obj.dim), obj.wrench_dim)
+    if W.shape != want or W.dtype != np.float64:
+        raise InvalidOptionError(f"wrenches must be wrench_table(obj, contact): float64 of shape {want}, "
+                                 f"got {W.dtype} of shape {W.shape}")
+    return W
+
+
 def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fingers: int = 4,
                   count: int = 1, seed: Union[int, np.random.SeedSequence] = 0, min_radius: float = 1e-10,
                   max_tries: Optional[int] = None, tws: Optional[TaskWrenchSpace] = None,
                   return_hulls: bool = False, threads: Optional[int] = None, hull_memory: Optional[int] = None,
-                  screen: bool = True, pool: Optional[Executor] = None):
+                  screen: bool = True, pool: Optional[Executor] = None, wrenches: Optional[np.ndarray] = None):
     """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
 
     Deterministic for a seed (numpy's PCG64 from ``numpy.random.default_rng(seed)``).  A candidate
@@ -91,6 +100,8 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
         could keep it); off, Qhull decides every candidate.
       pool: a ``concurrent.futures.Executor`` to run Qhull in (default: a pool of ``threads``
         threads made for this call).
+      wrenches: ``wrench_table(obj, contact)`` (S, M, K) float64 if the caller holds it (a
+        sweep's runner does, per contact model); computed for this call when None.
     Returns:
       (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:
@@ -100,7 +111,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory)
     threads = thread_count(threads)
     budget = np.inf if hull_memory is None else int(hull_memory)
-    W64 = wrench_table(obj, contact)
+    W64 = wrench_table(obj, contact) if wrenches is None else _check_wrenches(obj, contact, wrenches)
     rng = np.random.default_rng(seed)
     max_tries = max_tries if max_tries is not None else 200 * count + 1000
 

@@ -168,7 +168,8 @@ def _num(x) -> Optional[float]:
 
 class ChunkRunner:
     """What a process keeps to compute chunks of one sweep: the object, the conditions, the
-    batch keywords and the sampling thread pool (and, through JAX, the compiled kernels).
+    batch keywords, the sampling thread pool and the wrench table of each contact model (and,
+    through JAX, the compiled kernels).
 
     ``run(g, k)`` gives the chunk file's bytes and its timing; it depends on the header only.
     """
@@ -182,6 +183,15 @@ class ChunkRunner:
         self.sweep_id = sweep_id(arguments)
         self._threads = thread_count(batch_kwargs.get("threads"))
         self._pool = None
+        self._wrenches = {}   # contact model -> wrench_table(obj, contact), for the draws
+
+    def wrenches(self, contact):
+        """``wrench_table(self.obj, contact)`` (S, M, K), computed once per contact model."""
+        from .wrenches import wrench_table
+        W = self._wrenches.get(contact)
+        if W is None:
+            W = self._wrenches.setdefault(contact, wrench_table(self.obj, contact))
+        return W
 
     def close(self) -> None:
         if self._pool is not None:
@@ -201,7 +211,7 @@ class ChunkRunner:
         t0 = time.perf_counter()
         grasps, hulls = random_grasps(self.obj, contact, n_fingers=a["fingers"], count=n,
                                       seed=chunk_seed(a["seed"], contact, k), return_hulls=True,
-                                      threads=self._threads, pool=self._pool)
+                                      threads=self._threads, pool=self._pool, wrenches=self.wrenches(contact))
         return grasps, hulls, time.perf_counter() - t0
 
     def finish(self, g: int, k: int, drawn):

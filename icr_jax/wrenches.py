@@ -1,4 +1,4 @@
-"""Stage 2b: primitive wrenches of every vertex (host, float64, once per contact model).
+"""Stage 2b: primitive wrenches of every vertex (host, float64).
 
 w = (R f, (p x R f + R tau_local) / lambda) with R the minimal rotation taking z to the
 inward normal (DESIGN.md 3, 4).  Planar objects: w = (f_x, f_y, (p x f)_z / lambda).
@@ -10,7 +10,7 @@ import numpy as np
 from .contact import ContactModel
 from .mesh import GraspObject
 
-__all__ = ["rotations", "primitive_wrenches"]
+__all__ = ["rotations", "primitive_wrenches", "wrench_table"]
 
 _ANGLE_EPS = 1e-10
 
@@ -59,11 +59,11 @@ def primitive_wrenches(obj: GraspObject, contact: ContactModel) -> np.ndarray:
 
 
 def wrench_table(obj: GraspObject, contact: ContactModel) -> np.ndarray:
-    """``primitive_wrenches(obj, contact)``, cached on the object per contact model (read-only)."""
-    cache = obj.__dict__.setdefault("_wrench_cache", {})
-    W = cache.get(contact)
-    if W is None:
-        W = primitive_wrenches(obj, contact)
-        W.setflags(write=False)
-        cache[contact] = W
+    """``primitive_wrenches(obj, contact)`` as a read-only (S, M, K) float64 array.
+
+    Pure: nothing is kept on the object.  Whoever needs the table more than once holds it
+    (an Engine keeps its own; ``random_grasps`` and ``kernels.prepare`` take one from the caller).
+    """
+    W = primitive_wrenches(obj, contact)
+    W.setflags(write=False)
     return W
