@@ -22,7 +22,7 @@ import numpy as np
 from .errors import InvalidGraspError, InvalidMeshError
 from . import formats, normals as nmod, welding
 
-__all__ = ["GraspObject", "MeshWarning", "load_object", "from_trimesh", "from_arrays", "edge_graph"]
+__all__ = ["GraspObject", "MeshWarning", "load_object", "from_trimesh", "from_arrays", "edge_graph", "neighbor_table"]
 
 
 class MeshWarning(UserWarning):
@@ -50,6 +50,8 @@ class GraspObject:
       body: (S,) int64 body (connected component of the graph) of every vertex.
       info: what loading did (JSON-ready): the normals policy and source, every change made,
         the welding counts, the number of bodies, the centre used.
+      nbr_table: (S, Dmax) int32 neighbour lists padded with the sentinel id S (Dmax >= 1), built
+        from ``indptr``/``indices`` when the object is made (not an argument; ``replace`` rebuilds it).
     """
 
     points: np.ndarray
@@ -65,6 +67,7 @@ class GraspObject:
     file_ids: Optional[np.ndarray] = None
     body: Optional[np.ndarray] = None
     info: dict = dataclasses.field(default_factory=dict)
+    nbr_table: np.ndarray = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self):
         S = int(self.points.shape[0])
@@ -74,6 +77,7 @@ class GraspObject:
             object.__setattr__(self, "file_map", np.arange(S, dtype=np.int64))
         if self.body is None:
             object.__setattr__(self, "body", nmod.bodies(self.indptr, self.indices)[1])
+        object.__setattr__(self, "nbr_table", neighbor_table(self.indptr, self.indices))
 
     @property
     def num_bodies(self) -> int:
@@ -130,23 +134,26 @@ class GraspObject:
         return self.indices[self.indptr[s]:self.indptr[s + 1]]
 
     def neighbor_table(self) -> np.ndarray:
-        """(S, Dmax) int32 neighbour table padded with the sentinel id S (cached)."""
-        cached = self.__dict__.get("_nbr_table")
-        if cached is None:
-            S = self.num_points
-            deg = np.diff(self.indptr)
-            dmax = max(int(deg.max(initial=0)), 1)
-            table = np.full((S, dmax), S, dtype=np.int32)
-            rows = np.repeat(np.arange(S), deg)
-            cols = np.arange(self.indices.size) - np.repeat(self.indptr[:-1], deg)
-            table[rows, cols] = self.indices
-            object.__setattr__(self, "_nbr_table", table)
-            cached = table
-        return cached
+        """(S, Dmax) int32 neighbour table padded with the sentinel id S (the ``nbr_table`` field)."""
+        return self.nbr_table
 
     def file_points(self) -> np.ndarray:
         """(S, D) positions in the file's own frame."""
         return self.points + self.origin
+
+
+def neighbor_table(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """(S, Dmax) int32 rows of the CSR lists (``indptr`` (S+1,), ``indices`` (E,)), each padded
+    with the sentinel id S; Dmax = the largest degree, at least 1.  Read-only."""
+    S = len(indptr) - 1
+    deg = np.diff(indptr)
+    dmax = max(int(deg.max(initial=0)), 1)
+    table = np.full((S, dmax), S, dtype=np.int32)
+    rows = np.repeat(np.arange(S), deg)
+    cols = np.arange(indices.size) - np.repeat(indptr[:-1], deg)
+    table[rows, cols] = indices
+    table.setflags(write=False)
+    return table
 
 
 def edge_graph(faces: np.ndarray, num_points: int) -> tuple[np.ndarray, np.ndarray]:
