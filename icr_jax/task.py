@@ -129,30 +129,45 @@ def ows_tws(obj: GraspObject, force: float, gravity: float = 0.0, origin: Option
         raise InvalidTaskError(f"ows_tws needs a GraspObject, got {type(obj).__name__}")
     F_D = _check_number("force", force, positive=True)
     F_g = _check_number("gravity", gravity, positive=False)
-    D = obj.dim
-    if origin is None:
-        p = obj.points
-    else:
-        o = np.asarray(origin, dtype=np.float64).reshape(-1)
-        if o.shape != (D,) or not np.all(np.isfinite(o)):
-            raise InvalidTaskError(f"origin must be a finite point of shape ({D},), got {origin!r}")
-        p = obj.points - o
-    if F_g > 0 and (origin is not None or obj.origin_kind != "mass"):
-        where = "a custom origin" if origin is not None else f"origin_kind={obj.origin_kind!r}"
-        warnings.warn(f"ows_tws: scaling the force domain for gravity assumes torques about the centre of "
-                      f"mass, but the torques are taken about {where}", UserWarning, stacklevel=2)
-    if contact is not None and F_D > float(contact.force):
-        warnings.warn(f"ows_tws: the disturbance force F_D = {F_D:g} exceeds the grasp force F_G = "
-                      f"{float(contact.force):g} (the paper requires F_D <= F_G)", UserWarning, stacklevel=2)
-    f = F_D * obj.normals                                   # (S, D)
-    if D == 2:
-        tau = (p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0])[:, None]
-    else:
-        tau = np.cross(p, f)
-    w = np.concatenate([(1.0 + F_g / F_D) * f, tau / obj.lam], axis=1)
+    p = _torque_points(obj, origin)
+    _warn_assumptions(obj, origin, F_D, F_g, contact)
+    w = _disturbance_wrenches(obj, p, F_D, F_g)
     if include_zero:
         w = np.concatenate([np.zeros((1, w.shape[1])), w], axis=0)
     return DiscreteTWS(_reduce(w, reduce))
+
+
+def _torque_points(obj: GraspObject, origin) -> np.ndarray:
+    """(S, D) vertex positions relative to the torque origin (``obj``'s own when ``origin`` is None)."""
+    if origin is None:
+        return obj.points
+    D = obj.dim
+    o = np.asarray(origin, dtype=np.float64).reshape(-1)
+    if o.shape != (D,) or not np.all(np.isfinite(o)):
+        raise InvalidTaskError(f"origin must be a finite point of shape ({D},), got {origin!r}")
+    return obj.points - o
+
+
+def _warn_assumptions(obj: GraspObject, origin, F_D: float, F_g: float, contact) -> None:
+    """UserWarnings (pointing at ``ows_tws``'s caller) where gravity scaling is taken about a point
+    other than the centre of mass, or where F_D exceeds the contact model's F_G."""
+    if F_g > 0 and (origin is not None or obj.origin_kind != "mass"):
+        where = "a custom origin" if origin is not None else f"origin_kind={obj.origin_kind!r}"
+        warnings.warn(f"ows_tws: scaling the force domain for gravity assumes torques about the centre of "
+                      f"mass, but the torques are taken about {where}", UserWarning, stacklevel=3)
+    if contact is not None and F_D > float(contact.force):
+        warnings.warn(f"ows_tws: the disturbance force F_D = {F_D:g} exceeds the grasp force F_G = "
+                      f"{float(contact.force):g} (the paper requires F_D <= F_G)", UserWarning, stacklevel=3)
+
+
+def _disturbance_wrenches(obj: GraspObject, p: np.ndarray, F_D: float, F_g: float) -> np.ndarray:
+    """(S, K) wrenches ((1 + F_g / F_D) F_D n_s, p_s x F_D n_s / lam) of every vertex."""
+    f = F_D * obj.normals                                   # (S, D)
+    if obj.dim == 2:
+        tau = (p[:, 0] * f[:, 1] - p[:, 1] * f[:, 0])[:, None]
+    else:
+        tau = np.cross(p, f)
+    return np.concatenate([(1.0 + F_g / F_D) * f, tau / obj.lam], axis=1)
 
 
 def _as_wrenches(task, i) -> np.ndarray:
