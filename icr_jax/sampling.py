@@ -100,8 +100,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
         could keep it); off, Qhull decides every candidate.
       pool: a ``concurrent.futures.Executor`` to run Qhull in (default: a pool of ``threads``
         threads made for this call).
-      wrenches: ``wrench_table(obj, contact)`` (S, M, K) float64 if the caller holds it (a
-        sweep's runner does, per contact model); computed for this call when None.
+      wrenches: the caller's ``wrench_table(obj, contact)`` (S, M, K) float64; None: computed here.
     Returns:
       (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:

@@ -346,28 +346,46 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
         cannot read; bad sweep arguments.
       ICRError: bad conditions (contact model, TWS, options), or too few force-closure grasps.
     """
-    from .icr import float_dtype
-
     if not isinstance(obj, GraspObject):
         raise SweepError(f"a sweep needs a GraspObject (icr.load_object), got {type(obj).__name__}")
     conditions = _conditions(obj, conditions, contact, tws, test, explore)
     for k in ("hulls", "prepared"):
         if k in batch_kwargs:
             raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
-    count = _check_int("count", count, 1)
-    n_fingers = _check_int("fingers", n_fingers, 1)
-    seed = _check_int("seed", seed, 0)
-    chunk_size = _check_int("chunk_size", chunk_size, 1)
-    args = sweep_arguments(obj, conditions, count, n_fingers, seed, chunk_size, float_dtype(dtype).name)
+    args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
     say = progress or (lambda line: None)
     out = os.fspath(out)
     _open_folder(out, args, say)
 
     sid = sweep_id(args)
-    n_chunks = -(-count // chunk_size)
+    n_chunks = -(-args["count"] // args["chunk_size"])
     tasks = [(g, k) for g in range(len(args["groups"])) for k in range(n_chunks)]
     todo = [t for t in tasks if not check_chunk(out, args, sid, *t)]
     t_all = time.perf_counter()
+    _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, len(tasks), say, bar, client, zone_rows)
+    summary = summary_of(load_sweep(out), n_chunks)
+    atomic_write(os.path.join(out, SUMMARY), canonical_json(summary, pretty=True).encode())
+    done = len(todo)
+    write_timing(out, "summary", {"computed_chunks": done, "skipped_chunks": len(tasks) - done,
+                                  "seconds": time.perf_counter() - t_all,
+                                  "workers": None if client is None else len(client.scheduler_info()["workers"])})
+    return dict(summary, computed_chunks=done, skipped_chunks=len(tasks) - done)
+
+
+def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype) -> dict:
+    """The sweep's arguments record (:func:`sweep_arguments`) after checking the integers."""
+    from .icr import float_dtype
+
+    count = _check_int("count", count, 1)
+    n_fingers = _check_int("fingers", n_fingers, 1)
+    seed = _check_int("seed", seed, 0)
+    chunk_size = _check_int("chunk_size", chunk_size, 1)
+    return sweep_arguments(obj, conditions, count, n_fingers, seed, chunk_size, float_dtype(dtype).name)
+
+
+def _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, n_tasks, say, bar, client, zone_rows):
+    """Compute the chunks ``todo`` ((group, chunk) pairs) in this process, or as Dask tasks on
+    ``client``, and write each one into ``out`` as it comes."""
     if client is None:
         runner = ChunkRunner(obj, conditions, args, batch_kwargs, zone_rows)
         results = runner.run_all(todo)
@@ -376,18 +394,11 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
         runner = None
         results = run_chunks(client, obj, conditions, args, batch_kwargs, todo, zone_rows=zone_rows)
     try:
-        _drive(out, results, len(tasks), len(todo), say, bar)
+        _drive(out, results, n_tasks, len(todo), say, bar)
     finally:
         results.close()   # stops the drawing ahead (or the Dask tasks) if the driver stopped early
         if runner is not None:
             runner.close()
-    summary = summary_of(load_sweep(out), n_chunks)
-    atomic_write(os.path.join(out, SUMMARY), canonical_json(summary, pretty=True).encode())
-    done = len(todo)
-    write_timing(out, "summary", {"computed_chunks": done, "skipped_chunks": len(tasks) - done,
-                                  "seconds": time.perf_counter() - t_all,
-                                  "workers": None if client is None else len(client.scheduler_info()["workers"])})
-    return dict(summary, computed_chunks=done, skipped_chunks=len(tasks) - done)
 
 
 def _drive(out, results, n_tasks, n_todo, say, bar) -> None:
