@@ -238,16 +238,6 @@ def uncertainty_grasp_index(obj, result) -> float:
     return float(d.sum())
 
 
-def _tree(obj):
-    tree = obj.__dict__.get("_kdtree")
-    if tree is None:
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(obj.points)
-        object.__setattr__(obj, "_kdtree", tree)
-    return tree
-
-
 def snap_to_vertex(obj, xyz, frame: str = "object") -> Union[int, np.ndarray]:
     """Nearest vertex id(s) of point(s) ``xyz``.
 
@@ -271,10 +261,13 @@ def snap_to_vertex(obj, xyz, frame: str = "object") -> Union[int, np.ndarray]:
         raise InvalidOptionError("points must be finite")
     if frame == "file":
         x = x - obj.origin
-    _, idx = _tree(obj).query(x, k=1)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(obj.points)   # built per call: nothing is cached on the (frozen) object
+    _, idx = tree.query(x, k=1)
     idx = np.asarray(idx, dtype=np.int64)
     # exact ties: cKDTree may return any of the equidistant ids; make it the smallest
     d = np.linalg.norm(obj.points[idx] - x, axis=1)
-    near = _tree(obj).query_ball_point(x, d * (1 + 1e-12) + 1e-300)
+    near = tree.query_ball_point(x, d * (1 + 1e-12) + 1e-300)
     idx = np.array([min(c) if len(c) else i for c, i in zip(near, idx)], dtype=np.int64)
     return int(idx[0]) if single else idx

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-from icr_jax import kernels
+from icr_jax import analysis, kernels, plot
 from icr_jax.wrenches import primitive_wrenches, wrench_table
 
 from conftest import icr_obj, model_path
@@ -37,7 +37,11 @@ def test_runs_leave_no_hidden_keys_on_the_object():
     grasps = icr.random_grasps(obj, c, n_fingers=4, count=2, seed=3)
     icr.compute_icr(obj, grasps[0], contact=c)
     icr.compute_icr_batch(obj, grasps, contact=c)
+    res = icr.compute_icr(obj, grasps[1], contact=c)
     kernels.prepare(obj, grasps, contact=c)
+    analysis.snap_to_vertex(obj, obj.points[:3])
+    analysis.region_radii(obj, res.masks, res.grasp)
+    plot.region_views(obj, res.regions, res.grasp)
     assert set(vars(obj)) == before
 
 
