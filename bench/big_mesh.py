@@ -22,7 +22,7 @@ just that.
 Run:  python bench/big_mesh.py              (100k and 1M vertices; a few minutes on 2 cores)
       python bench/big_mesh.py --sizes 100000
       python bench/big_mesh.py --sizes 1000000 --stl-only
-Writes bench/results/big_mesh.json (or --out FILE).
+Writes bench/results/big_mesh.json (big_mesh_stl.json with --stl-only, or --out FILE).
 """
 from __future__ import annotations
 
@@ -185,10 +185,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--batch", type=int, default=4, help="grasps in the compute_icr_batch call (default 4)")
-    ap.add_argument("--out", default=os.path.join(REPO, "bench", "results", "big_mesh.json"))
+    ap.add_argument("--out", default=None,
+                    help="output file (default bench/results/big_mesh.json, big_mesh_stl.json with --stl-only)")
     ap.add_argument("--stl-only", action="store_true", help="only time loading the mesh from a binary STL")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.out is None:
+        a.out = os.path.join(REPO, "bench", "results", "big_mesh_stl.json" if a.stl_only else "big_mesh.json")
     if a.worker:
         print("RESULT " + json.dumps(worker(a.worker, a.batch, a.stl_only)), flush=True)
         return 0
