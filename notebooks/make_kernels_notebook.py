@@ -10,19 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import nbformat
-from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+from cells import code, md, write
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "05_functional_core.ipynb"
-
-
-def md(text):
-    return new_markdown_cell(text.strip("\n"))
-
-
-def code(text):
-    return new_code_cell(text.strip("\n"))
 
 
 CELLS = [
@@ -113,12 +104,7 @@ print(f"certified codes equal the exact decisions on {int(certified.sum())} (fin
 
 
 def main():
-    nb = new_notebook(cells=CELLS, metadata={
-        "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"},
-        "language_info": {"name": "python"},
-    })
-    nbformat.write(nb, OUT)
-    print("wrote", OUT)
+    write(CELLS, OUT)
 
 
 if __name__ == "__main__":

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import nbformat
-from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+from cells import code, md, write
 
 HERE = Path(__file__).resolve().parent
 
@@ -27,14 +26,6 @@ from icr_jax import analysis, data, plot
 
 PICS = Path(tempfile.mkdtemp(prefix="icr_jax_"))  # pictures go to a scratch folder
 '''
-
-
-def md(text):
-    return new_markdown_cell(text.strip("\n"))
-
-
-def code(text):
-    return new_code_cell(text.strip("\n"))
 
 
 def quickstart():
@@ -287,12 +278,7 @@ NOTEBOOKS = {
 
 def main():
     for name, make in NOTEBOOKS.items():
-        nb = new_notebook(cells=make())
-        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-        nb.metadata["language_info"] = {"name": "python"}
-        nbformat.validate(nb)
-        nbformat.write(nb, HERE / name)
-        print("wrote", HERE / name)
+        write(make(), HERE / name)
 
 
 if __name__ == "__main__":
