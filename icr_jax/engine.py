@@ -25,7 +25,6 @@ from typing import Optional
 import jax
 import numpy as np
 
-from .analysis import region_areas, region_radii
 from .contact import ContactModel
 from .errors import CapacityError, InvalidOptionError
 from .icr import (check_grasp, check_options, conditions, default_contact, default_tws, device_tables,
@@ -329,7 +328,7 @@ def _batch_result(obj, preps, N: int, out, conds: dict, timing: dict) -> BatchRe
         host_decisions=host, lp_solves=lp,
         qhull_options=tuple(p.gws.qhull_options if p.gws is not None else "" for p in preps),
         messages=tuple(p.message for p in preps), conditions=conds, timing_s=timing,
-        areas=region_areas(obj, masks), radii=region_radii(obj, masks, grasps))
+        obj=obj)
 
 
 class EngineCache:

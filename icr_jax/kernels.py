@@ -33,7 +33,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import growth as _growth
-from .analysis import region_areas, region_radii
 from .batch import BatchResult
 from .contact import ContactModel
 from .errors import CapacityError, InvalidGraspError, InvalidOptionError
@@ -432,5 +431,5 @@ def batch_result(prepared: Prepared, masks: np.ndarray, n_host: np.ndarray, n_lp
         num_zones=np.asarray(prepared.count, np.int64),
         qhull_options=tuple(QHULL_LABELS[int(q)] for q in prepared.qhull),
         messages=tuple(bytes(np.asarray(m)).rstrip(b"\0").decode("utf-8", "ignore") for m in prepared.message),
-        areas=region_areas(s.obj, masks), radii=region_radii(s.obj, masks, np.asarray(prepared.seeds, np.int64)),
+        obj=s.obj,
         host_decisions=n_host, lp_solves=n_lp, conditions=conds, timing_s=timing)

@@ -14,6 +14,8 @@ from typing import Any, Optional
 import jax
 import numpy as np
 
+from .analysis import region_areas, region_radii
+
 __all__ = ["Status", "ICRResult", "BatchResult"]
 
 
@@ -45,7 +47,7 @@ def _pytree(cls, meta: tuple):
 
 
 @functools.partial(_pytree, meta=("status", "qhull_options", "num_facets", "host_decisions",
-                                  "lp_solves", "conditions", "timing_s", "message", "gws"))
+                                  "lp_solves", "conditions", "timing_s", "message", "gws", "obj"))
 @dataclasses.dataclass(frozen=True, eq=False)
 class ICRResult:
     """Independent contact regions of one grasp.
@@ -65,9 +67,11 @@ class ICRResult:
         compile included on a first call), "host" (host re-decisions), "total".
       message: why the status is not OK.
       gws: the grasp's GraspWrenchSpace, or None where no hull was built.
-      areas: (N,) region surface areas, mesh units^2 (analysis.region_areas; 0 if empty).
-      radii: (N,) shortest edge-path distance from each seed to the nearest vertex outside its
-        region, mesh units (analysis.region_radii; inf if the region covers its body, nan if empty).
+      obj: the GraspObject the regions are on (None if not known: then no areas or radii).
+    The properties ``areas`` (N,) (region surface areas, mesh units^2; analysis.region_areas; 0 if
+    empty) and ``radii`` (N,) (shortest edge-path distance from each seed to the nearest vertex
+    outside its region, mesh units; analysis.region_radii; inf if the region covers its body, nan
+    if empty) are computed from ``masks`` on first access, so results nobody measures cost nothing.
     The property ``regions`` gives N sorted int64 arrays of vertex ids (the seed included;
     empty if not OK), computed from ``masks`` once.
     """
@@ -87,8 +91,15 @@ class ICRResult:
     timing_s: dict
     message: str = ""
     gws: Optional[Any] = None
-    areas: Optional[np.ndarray] = None
-    radii: Optional[np.ndarray] = None
+    obj: Optional[Any] = None
+
+    @functools.cached_property
+    def areas(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_areas(self.obj, self.masks)
+
+    @functools.cached_property
+    def radii(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_radii(self.obj, self.masks, self.grasp)
 
     @functools.cached_property
     def regions(self) -> tuple:
@@ -130,7 +141,7 @@ class ICRResult:
         }
 
 
-@functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "timing_s"))
+@functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "timing_s", "obj"))
 @dataclasses.dataclass(frozen=True, eq=False)
 class BatchResult:
     """Results of a batch of B grasps with N fingers on an object with S vertices.
@@ -151,8 +162,10 @@ class BatchResult:
         all threads), "kernel", "host", "total", and "compile" (kernel time of the calls that
         compiled a new kernel shape, included in "kernel").  The kernels run while the host
         prepares the next grasps, so "hull" + "kernel" + "host" can exceed "total".
-      areas: (B, N) region surface areas, mesh units^2; radii: (B, N) edge-path distance from each
-        seed to the nearest vertex outside its region, mesh units (see icr_jax.analysis).
+      obj: the GraspObject the regions are on (None if not known: then no areas or radii).
+    The properties ``areas`` (B, N) (region surface areas, mesh units^2) and ``radii`` (B, N)
+    (edge-path distance from each seed to the nearest vertex outside its region, mesh units; see
+    icr_jax.analysis) are computed from ``masks`` on first access.
     """
 
     grasps: np.ndarray
@@ -169,8 +182,15 @@ class BatchResult:
     messages: tuple
     conditions: dict
     timing_s: dict
-    areas: Optional[np.ndarray] = None
-    radii: Optional[np.ndarray] = None
+    obj: Optional[Any] = None
+
+    @functools.cached_property
+    def areas(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_areas(self.obj, self.masks)
+
+    @functools.cached_property
+    def radii(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_radii(self.obj, self.masks, self.grasps)
 
     @functools.cached_property
     def regions(self) -> tuple:
@@ -201,8 +221,7 @@ class BatchResult:
             qhull_options=self.qhull_options[i], num_facets=int(self.num_facets[i]),
             num_zones=self.num_zones[i], host_decisions=int(self.host_decisions[i]),
             lp_solves=int(self.lp_solves[i]), conditions=conds, timing_s=dict(self.timing_s),
-            message=self.messages[i], areas=None if self.areas is None else self.areas[i],
-            radii=None if self.radii is None else self.radii[i])
+            message=self.messages[i], obj=self.obj)
 
 
 def _num(x):
