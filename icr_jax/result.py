@@ -38,6 +38,19 @@ def _regions_of(masks: np.ndarray) -> tuple:
     return tuple(np.flatnonzero(m).astype(np.int64) for m in np.asarray(masks))
 
 
+class _Measured:
+    """``areas`` and ``radii`` of a result's regions, from its ``masks``, ``obj`` and seeds (the
+    ``_seeds`` property), computed on first access and cached (None where ``obj`` is None)."""
+
+    @functools.cached_property
+    def areas(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_areas(self.obj, self.masks)
+
+    @functools.cached_property
+    def radii(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_radii(self.obj, self.masks, self._seeds)
+
+
 def _pytree(cls, meta: tuple):
     """Register dataclass ``cls`` as a pytree with the fields in ``meta`` as static metadata."""
     names = [f.name for f in dataclasses.fields(cls)]
@@ -49,7 +62,7 @@ def _pytree(cls, meta: tuple):
 @functools.partial(_pytree, meta=("status", "qhull_options", "num_facets", "host_decisions",
                                   "lp_solves", "conditions", "timing_s", "message", "gws", "obj"))
 @dataclasses.dataclass(frozen=True, eq=False)
-class ICRResult:
+class ICRResult(_Measured):
     """Independent contact regions of one grasp.
 
     Attributes:
@@ -93,13 +106,9 @@ class ICRResult:
     gws: Optional[Any] = None
     obj: Optional[Any] = None
 
-    @functools.cached_property
-    def areas(self) -> Optional[np.ndarray]:
-        return None if self.obj is None else region_areas(self.obj, self.masks)
-
-    @functools.cached_property
-    def radii(self) -> Optional[np.ndarray]:
-        return None if self.obj is None else region_radii(self.obj, self.masks, self.grasp)
+    @property
+    def _seeds(self) -> np.ndarray:
+        return self.grasp
 
     @functools.cached_property
     def regions(self) -> tuple:
@@ -143,7 +152,7 @@ class ICRResult:
 
 @functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "timing_s", "obj"))
 @dataclasses.dataclass(frozen=True, eq=False)
-class BatchResult:
+class BatchResult(_Measured):
     """Results of a batch of B grasps with N fingers on an object with S vertices.
 
     Attributes:
@@ -184,13 +193,9 @@ class BatchResult:
     timing_s: dict
     obj: Optional[Any] = None
 
-    @functools.cached_property
-    def areas(self) -> Optional[np.ndarray]:
-        return None if self.obj is None else region_areas(self.obj, self.masks)
-
-    @functools.cached_property
-    def radii(self) -> Optional[np.ndarray]:
-        return None if self.obj is None else region_radii(self.obj, self.masks, self.grasps)
+    @property
+    def _seeds(self) -> np.ndarray:
+        return self.grasps
 
     @functools.cached_property
     def regions(self) -> tuple:
