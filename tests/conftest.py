@@ -25,16 +25,17 @@ for p in (str(REPO), str(TESTS_DIR)):
     if p not in sys.path:
         sys.path.insert(0, p)
 
-# One persistent compilation cache for the session, inherited by the subprocesses and notebook
-# kernels that tests start, so each kernel shape compiles once per test run (set before jax loads).
+# One persistent compilation cache for the test run, shared by the xdist workers and by the
+# subprocesses and notebook kernels that tests start (set before jax loads): a kernel shape
+# compiled by one of them is loaded by the others, and again after ``jax.clear_caches()`` below.
+# The threshold is low because most kernels here compile in 0.3-3 s.  On CPUs whose cache entries
+# jaxlib refuses to reload (jax-ml/jax#38445) this only costs the writes.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="icr-jax-test-cache-"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
-# ... but this process itself does not write to it (serialising every kernel costs time, and
-# jaxlib 0.10.2 rejects CPU cache entries on reload anyway, jax-ml/jax#38445).
-jax.config.update("jax_enable_compilation_cache", False)
 
 from icr_jax.xla_flags import use_native_loops  # noqa: E402
 

@@ -92,6 +92,7 @@ def ref(cup):
 TINY_Q = 16
 
 
+@pytest.mark.slow
 def test_compute_icr_reallocates_a_tiny_queue(cup, ref):
     contact, tws, want = ref
     with icr.Engine(cup, contact, icr.Method(batch_size=1, kernel="lanes", lanes=4, queue_capacity=TINY_Q)) as eng:
@@ -102,6 +103,7 @@ def test_compute_icr_reallocates_a_tiny_queue(cup, ref):
     np.testing.assert_array_equal(res.masks, want.masks)   # the final regions are exact
 
 
+@pytest.mark.slow
 def test_grow_many_flags_overflow_instead_of_truncating(cup, ref):
     contact, tws, want = ref
     prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), tws)
@@ -145,6 +147,7 @@ def test_grow_many_rejects_empty_capacities(cup, name, value):
                          jnp.zeros(1, jnp.float32), **kw)
 
 
+@pytest.mark.slow
 def test_dense_pass_skips_padding_problems_exactly(cup):
     """decide_all skips problems whose zones are all padding; the skipped answer (all pass, all
     decided) is what the full test gives (here forced with a padding value just above the skip

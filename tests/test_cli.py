@@ -67,8 +67,8 @@ def test_compute_cup_writes_json_and_png(tmp_path, capsys, cup):
 
 
 @pytest.mark.parametrize("extra, kwargs", [
-    (["--test", "lp", "--center", "file", "--tws", "sphere", "--radius", "0.002"],
-     dict(test="lp", center=None, tws=icr.SphereTWS(0.002))),
+    pytest.param(["--test", "lp", "--center", "file", "--tws", "sphere", "--radius", "0.002"],
+                 dict(test="lp", center=None, tws=icr.SphereTWS(0.002)), marks=pytest.mark.slow),
     (["--contact", "soft", "--mu", "0.5", "--edges", "6", "--mu-t", "0.3", "--explore", "all"],
      dict(contact=icr.SoftFinger(mu=0.5, edges=6, mu_t=0.3), explore="all")),
     (["--mu", "0.8", "--edges", "6", "--no-centre-wrench", "--scale", "0.5"],

@@ -301,6 +301,7 @@ def test_lp_certificates_agree_with_highs():
 
 # ----------------------------------------------------------------------------- growth
 
+@pytest.mark.slow
 def test_frontier_equals_dense_and_overflow_reallocates():
     obj = icr_obj("cup")
     c = icr.Frictional(0.5, 8)
@@ -323,6 +324,7 @@ def test_frontier_equals_dense_and_overflow_reallocates():
     np.testing.assert_array_equal(small.masks, a.masks)
 
 
+@pytest.mark.slow
 def test_connected_is_within_all_and_seeds_included():
     obj = icr_obj("Fish_5k")
     g = [1929, 910, 642, 1554]
@@ -336,6 +338,7 @@ def test_connected_is_within_all_and_seeds_included():
 
 # ----------------------------------------------------------------------------- batch
 
+@pytest.mark.slow
 def test_batch_equals_single_with_statuses():
     obj = icr_obj("cup")
     c = icr.Frictional(0.5, 8)

@@ -91,6 +91,7 @@ def _states(region, seed, ok, indptr, indices):
     return states + cuts[:3]
 
 
+@pytest.mark.slow
 def test_finish_on_host_recovers_the_exact_region(cup, exact):
     checked = 0
     for prep, W64, fingers in exact:
@@ -171,6 +172,7 @@ def _problems(cup, count, seed, dtype=np.float32):
     return preps, Wd, nbd, wscale, Z, R
 
 
+@pytest.mark.slow
 def test_zone_table_gives_the_dense_zones_growth(cup):
     """grow_many from a ZoneTable (facet ids, gathered per lane) equals grow_many from the padded
     (F, Z, R, K) zones, including padding problems and the overrides."""

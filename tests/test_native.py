@@ -58,6 +58,7 @@ def test_request_leaves_a_users_own_setting_alone():
     assert native is False          # 100 bytes: loops of real size are not compiled natively
 
 
+@pytest.mark.slow
 def test_turned_off_or_too_late_means_lanes():
     flags, native = eval(_run(PROBE, {"ICR_JAX_NATIVE_LOOPS": "0"}))
     assert flags is None and native is False
@@ -100,7 +101,7 @@ def test_native_kernel_is_one_native_call():
 
 
 @pytest.mark.parametrize("dtype", [np.float32, pytest.param(np.float64, marks=pytest.mark.slow)])
-@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), pytest.param(0.2, 6, 4, marks=pytest.mark.slow),
+@pytest.mark.parametrize("mu, L, seed", [pytest.param(0.5, 8, 3, marks=pytest.mark.slow), pytest.param(0.2, 6, 4, marks=pytest.mark.slow),
                                          pytest.param(0.8, 10, 5, marks=pytest.mark.slow)])
 def test_native_equals_lanes(dtype, mu, L, seed):
     Wd, nbd, seeds, table, ov, band = _problems("cup", mu, L, 12, seed, dtype)

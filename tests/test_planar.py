@@ -203,7 +203,8 @@ ELLIPSE_CASES = [([8, 22, 38, 52], 0.1, False), ([8, 22, 38, 52], 0.3, False), (
                  ([2, 17, 32, 47], 0.2, True), ([5, 25, 35, 55], 0.6, True), ([3, 27, 40, 51], 0.35, False)]
 
 
-@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow), "roa"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow),
+                                  pytest.param("roa", marks=pytest.mark.slow)])
 def test_ellipse_matches_reference(test):
     obj = icr.ellipse()
     for grasp, mu, centre in ELLIPSE_CASES:
@@ -215,7 +216,8 @@ def test_ellipse_matches_reference(test):
             assert [r.tolist() for r in got.regions] == want, (grasp, mu, centre, test, explore)
 
 
-@pytest.mark.parametrize("test", ["primitive", "lp", "roa"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow),
+                                  pytest.param("roa", marks=pytest.mark.slow)])
 def test_random_polygon_matches_reference(test):
     pts, nrm = random_convex_polygon()
     obj = icr.planar_object(pts, nrm, center="mass")
@@ -231,6 +233,7 @@ def test_random_polygon_matches_reference(test):
         assert [r.tolist() for r in got.regions] == want, (grasp, mu, centre, test)
 
 
+@pytest.mark.slow
 def test_strategies_agree_planar():
     obj = icr.ellipse()
     c = icr.Frictional(mu=0.3, centre_wrench=False)

@@ -179,7 +179,8 @@ def _sample(entries, per_group: int, seed: int):
     return out
 
 
-@pytest.mark.parametrize("model", [pytest.param("cup", marks=pytest.mark.slow), "Fish_5k", "sphere"])
+@pytest.mark.parametrize("model", [pytest.param("cup", marks=pytest.mark.slow), "Fish_5k",
+                                   pytest.param("sphere", marks=pytest.mark.slow)])
 def test_reference_reproduces_icrcpp_sample(shared, model):
     data = ref_json(f"icrcpp_{model}.json")
     cond = data["conditions"]

@@ -21,7 +21,7 @@ FISH_GRASP = [1929, 910, 642, 1554]
 FISH_SIZES = {"primitive": [15, 20, 2, 7], "lp": [22, 54, 4, 17]}
 
 
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_fish_example(shared, test):
     d = ref_json("fish_example.json")
     assert d["conditions"]["grasp"] == FISH_GRASP

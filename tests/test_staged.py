@@ -129,7 +129,7 @@ def _cup_args(mu, dtype, wide=False):
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
-@pytest.mark.parametrize("test", ["primitive", "lp"])
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_equals_dense_on_cup_zones(test, dtype):
     """Zones of 512 rows: stage 1 sees KEY_ROWS of them, stage 2 the rest; groups of 4 pairs."""
     key_rows = inclusion.KEY_ROWS

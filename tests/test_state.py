@@ -29,6 +29,7 @@ def _check_table(obj):
         assert t[s, :len(nb)].tolist() == nb and np.all(t[s, len(nb):] == S)
 
 
+@pytest.mark.slow
 def test_runs_leave_no_hidden_keys_on_the_object():
     obj = icr_obj("sphere")
     before = set(vars(obj))

@@ -203,6 +203,7 @@ def test_load_sweep_matches_compute_icr_batch(reference):
         np.testing.assert_array_equal(r.insphere_radius, b.insphere_radius)
 
 
+@pytest.mark.slow
 def test_load_sweep_partial_and_foreign_files(tmp_path, reference):
     out = tmp_path / "partial"
     out.mkdir()
