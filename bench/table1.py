@@ -215,9 +215,10 @@ def match_score(var, tests):
     return float(np.mean(d)) if d else math.nan, len(d)
 
 
-def markdown(res):
+def _md_header(res):
+    """The run's conditions, machine and timing definitions."""
     m = res["machine"]
-    lines = [
+    return [
         "# Table I of Krug et al. (IROS 2010) with icr_jax",
         "",
         f"Model `{res['model']}` (S = {res['S']}), torque origin: the file origin (`center=None`), taken as the "
@@ -238,50 +239,70 @@ def markdown(res):
         f"average over chunks of {res['sub']} grasps that compiled nothing (not a single grasp's time).",
         "",
     ]
-    for name, var in res["variants"].items():
-        s, n = var.get("match", (math.nan, 0))
-        lines += [f"## Centre column {name}", "",
-                  f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
-                  + (f"(the issue's target, under {TARGET_S:.0f} s: {target_verdict(var)}) "
-                     if target_verdict(var) else "")
-                  + f"(grasp drawing {var['grasp_generation_s']:.1f} s, kernel compiles "
-                  f"{var['warmup_compile_s']:.1f} s, the rest {var.get('cells_s', math.nan) - var['warmup_compile_s']:.1f} s)"
-                  f"{'' if 'wall_s' in var else ' (unfinished)'}. "
-                  + f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
-                  "",
-                  "| L | μ | ICR LP | paper | ICR PW | paper | t LP (s) | paper | t PW (s) | paper | max t LP | paper "
-                  "| max t PW | paper |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for (L, mu), p in PAPER.items():
-            cell = var["cells"].get(f"L{L}_mu{mu}")
-            if cell is None:
-                continue
-            lp, pw = cell.get("lp", {}), cell.get("primitive", {})
 
-            def f(d, k, fmt):
-                v = d.get(k, math.nan)
-                return "–" if v != v else format(v, fmt)
-            lines.append(f"| {L} | {mu} | {f(lp, 'mean_icr_points', '.2f')} | {p['icr_lp']:.2f} | "
-                         f"{f(pw, 'mean_icr_points', '.2f')} | {p['icr_pw']:.2f} | "
-                         f"{f(lp, 'mean_s_excl_compile', '.4f')} | {p['t_lp']:.2f} | "
-                         f"{f(pw, 'mean_s_excl_compile', '.4f')} | {p['t_pw']:.2f} | "
-                         f"{f(lp, 'max_sub_batch_s_per_grasp', '.4f')} | {p['max_lp']:.2f} | "
-                         f"{f(pw, 'max_sub_batch_s_per_grasp', '.4f')} | {p['max_pw']:.2f} |")
-        lines.append("")
+
+def _md_cell_row(L, mu, p, cell):
+    """One table row: ours next to the paper for both tests; a missing figure prints as '–'."""
+    lp, pw = cell.get("lp", {}), cell.get("primitive", {})
+
+    def f(d, k, fmt):
+        v = d.get(k, math.nan)
+        return "–" if v != v else format(v, fmt)
+    return (f"| {L} | {mu} | {f(lp, 'mean_icr_points', '.2f')} | {p['icr_lp']:.2f} | "
+            f"{f(pw, 'mean_icr_points', '.2f')} | {p['icr_pw']:.2f} | "
+            f"{f(lp, 'mean_s_excl_compile', '.4f')} | {p['t_lp']:.2f} | "
+            f"{f(pw, 'mean_s_excl_compile', '.4f')} | {p['t_pw']:.2f} | "
+            f"{f(lp, 'max_sub_batch_s_per_grasp', '.4f')} | {p['max_lp']:.2f} | "
+            f"{f(pw, 'max_sub_batch_s_per_grasp', '.4f')} | {p['max_pw']:.2f} |")
+
+
+def _md_variant(name, var):
+    """A variant's section: its wall time and match score, then its cells against the paper."""
+    s, n = var.get("match", (math.nan, 0))
+    lines = [f"## Centre column {name}", "",
+             f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
+             + (f"(the issue's target, under {TARGET_S:.0f} s: {target_verdict(var)}) "
+                if target_verdict(var) else "")
+             + f"(grasp drawing {var['grasp_generation_s']:.1f} s, kernel compiles "
+             f"{var['warmup_compile_s']:.1f} s, the rest {var.get('cells_s', math.nan) - var['warmup_compile_s']:.1f} s)"
+             f"{'' if 'wall_s' in var else ' (unfinished)'}. "
+             + f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
+             "",
+             "| L | μ | ICR LP | paper | ICR PW | paper | t LP (s) | paper | t PW (s) | paper | max t LP | paper "
+             "| max t PW | paper |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for (L, mu), p in PAPER.items():
+        cell = var["cells"].get(f"L{L}_mu{mu}")
+        if cell is not None:
+            lines.append(_md_cell_row(L, mu, p, cell))
+    lines.append("")
+    return lines
+
+
+def _md_reference(res):
+    """The comparison with icrcpp's 50-grasp means and with icr_jax on icrcpp's own grasps."""
+    lines = ["## Against the icrcpp 50-grasp means (centre column on, primitive test)", "",
+             "`shared/ref/icrcpp_cup.json` lists icrcpp's mean ICR points over its own 50 grasps (drawn with "
+             "mt19937 and kept only if force closure under all six (μ, L) conditions). \"(icrcpp − ours) / SE\" "
+             "uses the standard error of a 50-grasp mean from our standard deviation; the last two "
+             "columns run icr_jax on icrcpp's own grasps.", "",
+             f"| L | μ | ours, {res['count']} grasps (sd) | icrcpp, its 50 grasps | (icrcpp − ours) / SE₅₀ | paper PW "
+             "| ours on icrcpp's 50 grasps | identical regions |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for row in res["reference_comparison"]:
+        lines.append(f"| {row['L']} | {row['mu']} | {row['ours']:.2f} ({row['ours_std']:.1f}) | "
+                     f"{row['icrcpp_50']:.2f} | {row['diff_in_se50']:+.1f} | {row['paper_pw']:.2f} | "
+                     f"{row['ours_on_icrcpp_grasps']:.2f} | {row['identical_regions_on_icrcpp_grasps']} |")
+    lines.append("")
+    return lines
+
+
+def markdown(res):
+    lines = _md_header(res)
+    for name, var in res["variants"].items():
+        lines += _md_variant(name, var)
     if res.get("reference_comparison"):
-        lines += ["## Against the icrcpp 50-grasp means (centre column on, primitive test)", "",
-                  "`shared/ref/icrcpp_cup.json` lists icrcpp's mean ICR points over its own 50 grasps (drawn with "
-                  "mt19937 and kept only if force closure under all six (μ, L) conditions). \"(icrcpp − ours) / SE\" "
-                  "uses the standard error of a 50-grasp mean from our standard deviation; the last two "
-                  "columns run icr_jax on icrcpp's own grasps.", "",
-                  f"| L | μ | ours, {res['count']} grasps (sd) | icrcpp, its 50 grasps | (icrcpp − ours) / SE₅₀ | paper PW "
-                  "| ours on icrcpp's 50 grasps | identical regions |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|"]
-        for row in res["reference_comparison"]:
-            lines.append(f"| {row['L']} | {row['mu']} | {row['ours']:.2f} ({row['ours_std']:.1f}) | "
-                         f"{row['icrcpp_50']:.2f} | {row['diff_in_se50']:+.1f} | {row['paper_pw']:.2f} | "
-                         f"{row['ours_on_icrcpp_grasps']:.2f} | {row['identical_regions_on_icrcpp_grasps']} |")
-        lines.append("")
+        lines += _md_reference(res)
     if res.get("better_match"):
         lines += [f"**Better match to the paper's ICR counts: centre column {res['better_match']}** "
                   f"(scores: {res['match_scores']}).", ""]
@@ -291,7 +312,7 @@ def markdown(res):
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None):
+def _parse_args(argv):
     ap = argparse.ArgumentParser(description="Table I of the paper with icr_jax")
     ap.add_argument("--count", type=int, default=1000, help="grasps per cell (default 1000)")
     ap.add_argument("--quick", action="store_true", help="50 grasps per cell")
@@ -309,16 +330,11 @@ def main(argv=None):
     ap.add_argument("--no-compile-cache", action="store_true",
                     help="do not use JAX's persistent compilation cache (~/.cache/icr_jax/jax); every kernel "
                          "then compiles in this run")
-    a = ap.parse_args(argv)
-    cache = None if a.no_compile_cache else icr.enable_compilation_cache()
-    count = 50 if a.quick else a.count
-    a.sub = a.sub or min(count, 256)
-    tests = tuple(a.tests.split(","))
-    t_start = time.perf_counter()
+    return ap.parse_args(argv)
 
-    def log(msg):
-        print(f"[{time.perf_counter() - t_start:7.1f} s] {msg}", flush=True)
 
+def _load_cup():
+    """The cup with the file origin as torque origin, and with its mesh centre of mass for comparison."""
     path = os.path.join(SHARED, "models", "cup.obj")
     obj = icr.load_object(path, center=None)
     obj_mass = icr.load_object(path, center="mass")
@@ -326,25 +342,25 @@ def main(argv=None):
     print(f"For comparison, center='mass' gives obj.origin = {obj_mass.origin.tolist()} (file coordinates, m), "
           f"|origin| = {np.linalg.norm(obj_mass.origin) * 1e3:.4f} mm; lambda {obj.lam:.6f} (file) vs "
           f"{obj_mass.lam:.6f} (mass).")
-    res = {"model": "shared/models/cup.obj", "S": obj.num_points, "count": count, "sub": a.sub, "seed": SEED,
-           "tests": list(tests), "origin": "file (center=None), taken as the centre of mass per the issue",
-           "origin_mass": obj_mass.origin.tolist(),
-           "origin_mass_mm": round(float(np.linalg.norm(obj_mass.origin)) * 1e3, 4),
-           "tws": icr.InsphereTWS(0.75).describe(), "explore": "connected", "machine": machine_info(), "library": library_state(),
-           "compile_cache": str(cache) if cache else None,
-           "loadavg_start": list(os.getloadavg()), "paper": {f"L{L}_mu{mu}": v for (L, mu), v in PAPER.items()},
-           "timing_note": "mean = (the chunks' zones, counted in each test, + their batch totals) / grasps "
-                          "(also without compile); max = max over compile-free chunks of (total + zones) / size",
-           "variants": {}}
-    os.makedirs(a.out, exist_ok=True)
+    return obj, obj_mass
 
-    def save():
-        res["wall_s_so_far"] = time.perf_counter() - t_start
-        with open(os.path.join(a.out, "table1.json"), "w") as fh:
-            json.dump(res, fh, indent=1, default=float)
-        with open(os.path.join(a.out, "table1.md"), "w") as fh:
-            fh.write(markdown(res))
 
+def _result_header(obj, obj_mass, count, sub, tests, cache):
+    """The result record before any variant has run."""
+    return {"model": "shared/models/cup.obj", "S": obj.num_points, "count": count, "sub": sub, "seed": SEED,
+            "tests": list(tests), "origin": "file (center=None), taken as the centre of mass per the issue",
+            "origin_mass": obj_mass.origin.tolist(),
+            "origin_mass_mm": round(float(np.linalg.norm(obj_mass.origin)) * 1e3, 4),
+            "tws": icr.InsphereTWS(0.75).describe(), "explore": "connected", "machine": machine_info(), "library": library_state(),
+            "compile_cache": str(cache) if cache else None,
+            "loadavg_start": list(os.getloadavg()), "paper": {f"L{L}_mu{mu}": v for (L, mu), v in PAPER.items()},
+            "timing_note": "mean = (the chunks' zones, counted in each test, + their batch totals) / grasps "
+                           "(also without compile); max = max over compile-free chunks of (total + zones) / size",
+            "variants": {}}
+
+
+def _run_variants(obj, a, count, tests, res, log, save):
+    """Each requested centre-column variant into ``res['variants']``, then the match scores."""
     variants = {"both": (False, True), "on": (True,), "off": (False,)}[a.centre]
     for centre in variants:
         name = "on" if centre else "off"
@@ -361,23 +377,53 @@ def main(argv=None):
     res["match_scores"] = scores
     if len(scores) == 2:
         res["better_match"] = min(scores, key=scores.get)
+
+
+def _reference_rows(obj, cells, log):
+    """The centre-on primitive cells against icrcpp's 50-grasp means and icr_jax on icrcpp's grasps."""
     ref = reference_means()
+    rows = []
+    log("icr_jax on icrcpp's own grasps (the 50 of shared/ref/icrcpp_cup.json):")
+    own = icrcpp_check(obj, log)
+    for (L, mu), v in sorted(ref.items()):
+        cell = cells.get(f"L{L}_mu{mu}")
+        if cell:
+            pw = cell["primitive"]
+            se50 = pw["std_icr_points"] / math.sqrt(50)
+            o = own.get((L, mu), {})
+            rows.append({"L": L, "mu": mu, "ours": pw["mean_icr_points"], "ours_std": pw["std_icr_points"],
+                         "icrcpp_50": v, "diff_in_se50": (v - pw["mean_icr_points"]) / se50,
+                         "paper_pw": PAPER[(L, mu)]["icr_pw"],
+                         "ours_on_icrcpp_grasps": o.get("ours_mean", math.nan),
+                         "identical_regions_on_icrcpp_grasps": f"{o.get('identical_regions', 0)}/{o.get('grasps', 0)}"})
+    return rows
+
+
+def main(argv=None):
+    a = _parse_args(argv)
+    cache = None if a.no_compile_cache else icr.enable_compilation_cache()
+    count = 50 if a.quick else a.count
+    a.sub = a.sub or min(count, 256)
+    tests = tuple(a.tests.split(","))
+    t_start = time.perf_counter()
+
+    def log(msg):
+        print(f"[{time.perf_counter() - t_start:7.1f} s] {msg}", flush=True)
+
+    obj, obj_mass = _load_cup()
+    res = _result_header(obj, obj_mass, count, a.sub, tests, cache)
+    os.makedirs(a.out, exist_ok=True)
+
+    def save():
+        res["wall_s_so_far"] = time.perf_counter() - t_start
+        with open(os.path.join(a.out, "table1.json"), "w") as fh:
+            json.dump(res, fh, indent=1, default=float)
+        with open(os.path.join(a.out, "table1.md"), "w") as fh:
+            fh.write(markdown(res))
+
+    _run_variants(obj, a, count, tests, res, log, save)
     if "on" in res["variants"] and "primitive" in tests:
-        rows = []
-        log("icr_jax on icrcpp's own grasps (the 50 of shared/ref/icrcpp_cup.json):")
-        own = icrcpp_check(obj, log)
-        for (L, mu), v in sorted(ref.items()):
-            cell = res["variants"]["on"]["cells"].get(f"L{L}_mu{mu}")
-            if cell:
-                pw = cell["primitive"]
-                se50 = pw["std_icr_points"] / math.sqrt(50)
-                o = own.get((L, mu), {})
-                rows.append({"L": L, "mu": mu, "ours": pw["mean_icr_points"], "ours_std": pw["std_icr_points"],
-                             "icrcpp_50": v, "diff_in_se50": (v - pw["mean_icr_points"]) / se50,
-                             "paper_pw": PAPER[(L, mu)]["icr_pw"],
-                             "ours_on_icrcpp_grasps": o.get("ours_mean", math.nan),
-                             "identical_regions_on_icrcpp_grasps": f"{o.get('identical_regions', 0)}/{o.get('grasps', 0)}"})
-        res["reference_comparison"] = rows
+        res["reference_comparison"] = _reference_rows(obj, res["variants"]["on"]["cells"], log)
     res["loadavg_end"] = list(os.getloadavg())
     res["wall_s"] = time.perf_counter() - t_start
     save()
