@@ -28,7 +28,6 @@ Run standalone to compare with icr_jax on a few grasps:
 """
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -228,40 +227,47 @@ class Baseline:
             loop = self._primitive_loop if K == 6 else self._primitive_loop_k
         else:
             per_finger = [[(A[z], eps[z]) for z in zones[n]] for n in range(N)]
+            loop = None
         t2 = time.perf_counter()
 
         tests = solves = 0
         regions = []
-        W, indptr, indices = self.W, self.indptr, self.indices
         for n in range(N):
-            zn = per_finger[n]
-            seed = g[n]
-            explored = bytearray(self.S)
-            explored[seed] = 1
-            region = [seed]
-            queue = deque([seed])
-            while queue:
-                s = queue.popleft()
-                for t in indices[indptr[s]:indptr[s + 1]].tolist():
-                    if explored[t]:
-                        continue
-                    explored[t] = 1
-                    tests += 1
-                    if self.test == "primitive":
-                        if self.inner == "loop":
-                            ok = loop(zn, W[t].tolist())
-                        else:
-                            ok = self._primitive_zone(zn, W[t])
-                    else:
-                        ok, k = self._lp_test(zn, W[t])
-                        solves += k
-                    if ok:
-                        region.append(t)
-                        queue.append(t)
-            regions.append(np.array(sorted(region), dtype=np.int64))
+            region, k_tests, k_solves = self._grow(g[n], per_finger[n], loop)
+            tests += k_tests
+            solves += k_solves
+            regions.append(region)
         t3 = time.perf_counter()
         timing = {"hull": t1 - t0, "zones": t2 - t1, "bfs": t3 - t2, "total": t3 - t0}
         return BaselineResult(tuple(regions), "ok", timing, tests, solves)
+
+    def _grow(self, seed, zn, loop):
+        """Breadth-first growth from ``seed`` with finger zones ``zn``: (sorted region, tests, LP solves)."""
+        tests = solves = 0
+        W, indptr, indices = self.W, self.indptr, self.indices
+        explored = bytearray(self.S)
+        explored[seed] = 1
+        region = [seed]
+        queue = deque([seed])
+        while queue:
+            s = queue.popleft()
+            for t in indices[indptr[s]:indptr[s + 1]].tolist():
+                if explored[t]:
+                    continue
+                explored[t] = 1
+                tests += 1
+                if self.test == "primitive":
+                    if self.inner == "loop":
+                        ok = loop(zn, W[t].tolist())
+                    else:
+                        ok = self._primitive_zone(zn, W[t])
+                else:
+                    ok, k = self._lp_test(zn, W[t])
+                    solves += k
+                if ok:
+                    region.append(t)
+                    queue.append(t)
+        return np.array(sorted(region), dtype=np.int64), tests, solves
 
     def run_many(self, grasps):
         """(results, wall seconds) for the grasps one after another."""
