@@ -166,63 +166,61 @@ def rss_mb():
 
 # ---------------------------------------------------------------------------- sections
 
-def section_main(p, log):
-    obj, desc = make_object("cup", 0)
-    c = contact_for()
-    grasps = icr.random_grasps(obj, c, n_fingers=4, count=p["main_count"], seed=0)
-    lp_g = grasps[:p["lp_count"]]
-    W = icr.primitive_wrenches(obj, c)
-    log(f"main: {len(grasps)} grasps ({len(lp_g)} for LP), {p['reps']} interleaved repeats")
+def _timed(fn, *args, **kw):
     t0 = time.perf_counter()
-    warm_p = ours(obj, grasps, c, "primitive")
-    warm_p_wall = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    warm_l = ours(obj, lp_g, c, "lp")
-    warm_l_wall = time.perf_counter() - t0
+    r = fn(*args, **kw)
+    return r, time.perf_counter() - t0
+
+
+def _main_warmup(obj, grasps, lp_g, c, log):
+    """The compiling first calls: primitive, LP, and primitive with the lane kernel; results and walls."""
+    w = {}
+    w["p"], w["p_wall"] = _timed(ours, obj, grasps, c, "primitive")
+    w["l"], w["l_wall"] = _timed(ours, obj, lp_g, c, "lp")
     # the lane kernel (growth.grow_many) on the same grasps, for comparison with the default
     # one ("auto": growth.grow_native where XLA compiles its loops natively, see xla_flags)
-    t0 = time.perf_counter()
-    warm_pl = ours(obj, grasps, c, "primitive", kernel="lanes")
-    warm_pl_wall = time.perf_counter() - t0
-    log(f"  warm-up primitive {warm_p_wall:.2f} s (compile {warm_p.timing_s['compile']:.2f} s), "
-        f"LP {warm_l_wall:.2f} s (compile {warm_l.timing_s['compile']:.2f} s), primitive with the lane kernel "
-        f"{warm_pl_wall:.2f} s (compile {warm_pl.timing_s['compile']:.2f} s); default kernel: "
+    w["pl"], w["pl_wall"] = _timed(ours, obj, grasps, c, "primitive", kernel="lanes")
+    log(f"  warm-up primitive {w['p_wall']:.2f} s (compile {w['p'].timing_s['compile']:.2f} s), "
+        f"LP {w['l_wall']:.2f} s (compile {w['l'].timing_s['compile']:.2f} s), primitive with the lane kernel "
+        f"{w['pl_wall']:.2f} s (compile {w['pl'].timing_s['compile']:.2f} s); default kernel: "
         f"{'native' if native_loops() else 'lanes'}")
-    bl = Baseline(obj, c, TWS, "primitive", "loop")
-    bz = Baseline(obj, c, TWS, "primitive", "zone")
+    return w
+
+
+def _main_repeats(p, obj, c, grasps, lp_g, W, bl, bz, warm, log):
+    """``p['reps']`` interleaved repeats of every method on the main grasps; per-grasp seconds per method."""
     rec = {k: [] for k in ("ours_primitive", "ours_primitive_lanes", "ours_primitive_lpset", "ours_lp", "baseline_loop",
                            "baseline_zone", "hull_alone", "hull_alone_bare")}
-    parts_p, parts_l, each_loop, each_zone = [], [], [], []
-    res_loop = res_zone = None
-    same_lanes = bool(np.array_equal(warm_pl.masks, warm_p.masks))
+    rr = {"rec": rec, "parts_p": [], "parts_l": [], "each_loop": [], "each_zone": [], "res_loop": None,
+          "res_zone": None, "same_lanes": bool(np.array_equal(warm["pl"].masks, warm["p"].masks))}
     for rep in range(p["reps"]):
         r = ours(obj, grasps, c, "primitive")
         rec["ours_primitive"].append(r.timing_s["total"] / len(grasps))
-        parts_p.append(per_grasp_timing(r, len(grasps)))
+        rr["parts_p"].append(per_grasp_timing(r, len(grasps)))
         r = ours(obj, grasps, c, "primitive", kernel="lanes")
         rec["ours_primitive_lanes"].append(r.timing_s["total"] / len(grasps))
-        same_lanes &= bool(np.array_equal(r.masks, warm_p.masks))
-        res_loop, w = bl.run_many(grasps)
+        rr["same_lanes"] &= bool(np.array_equal(r.masks, warm["p"].masks))
+        rr["res_loop"], w = bl.run_many(grasps)
         rec["baseline_loop"].append(w / len(grasps))
-        each_loop.extend(x.timing_s["total"] for x in res_loop)
-        res_zone, w = bz.run_many(grasps)
+        rr["each_loop"].extend(x.timing_s["total"] for x in rr["res_loop"])
+        rr["res_zone"], w = bz.run_many(grasps)
         rec["baseline_zone"].append(w / len(grasps))
-        each_zone.extend(x.timing_s["total"] for x in res_zone)
+        rr["each_zone"].extend(x.timing_s["total"] for x in rr["res_zone"])
         rec["hull_alone"].append(hull_alone(W, grasps) / len(grasps))
         rec["hull_alone_bare"].append(hull_alone(W, grasps, bare=True) / len(grasps))
         r = ours(obj, lp_g, c, "lp")
         rec["ours_lp"].append(r.timing_s["total"] / len(lp_g))
-        parts_l.append(per_grasp_timing(r, len(lp_g)))
+        rr["parts_l"].append(per_grasp_timing(r, len(lp_g)))
         r = ours(obj, lp_g, c, "primitive")
         rec["ours_primitive_lpset"].append(r.timing_s["total"] / len(lp_g))
         log(f"  rep {rep}: ours prim {rec['ours_primitive'][-1] * 1e3:.2f} ms, baseline loop "
             f"{rec['baseline_loop'][-1] * 1e3:.2f} ms, zone {rec['baseline_zone'][-1] * 1e3:.2f} ms, hull alone "
             f"{rec['hull_alone'][-1] * 1e3:.2f} ms (bare {rec['hull_alone_bare'][-1] * 1e3:.2f}), ours LP {rec['ours_lp'][-1] * 1e3:.1f} ms per grasp")
-    # LP baseline (slow: thousands of linprog calls per grasp): a few grasps, once
-    blp = Baseline(obj, c, TWS, "lp")
-    res_lp, w_lp = blp.run_many(lp_g[:p["lp_base_count"]])
-    log(f"  baseline LP on {len(res_lp)} grasps: {w_lp / max(len(res_lp), 1):.2f} s per grasp")
-    m = {k: med(v) for k, v in rec.items()}
+    return rr
+
+
+def _main_ratios(m, res_lp, w_lp):
+    """(ratios, targets, target_met) from the per-method medians ``m`` and the LP baseline."""
     ratios = {
         "baseline_primitive_over_ours_primitive": m["baseline_loop"] / m["ours_primitive"],
         "baseline_zone_over_ours_primitive": m["baseline_zone"] / m["ours_primitive"],
@@ -238,33 +236,47 @@ def section_main(p, log):
     met = {"baseline_primitive_over_ours_primitive": ratios["baseline_primitive_over_ours_primitive"] >= 5,
            "ours_primitive_over_hull_alone": ratios["ours_primitive_over_hull_alone"] <= 1.3,
            "ours_lp_over_ours_primitive": ratios["ours_lp_over_ours_primitive"] <= 3}
-    mism = {"primitive_loop": compare_regions(res_loop, warm_p), "primitive_zone": compare_regions(res_zone, warm_p),
-            "lp": compare_regions(res_lp, warm_l)}
-    # memory: tracemalloc peaks (numpy host allocations) of one untimed run each
+    return ratios, targets, met
+
+
+def _main_memory(obj, grasps, c, bl):
+    """Tracemalloc peaks (numpy host allocations) of one untimed run each, and live JAX bytes after ours."""
     tracemalloc.start()
     r = ours(obj, grasps, c, "primitive")
     tm_ours = tracemalloc.get_traced_memory()[1]
-    jax_live = live_jax_bytes()
+    jax_live = live_jax_bytes()   # with r's buffers still live: they are what is counted
     tracemalloc.stop()
     tracemalloc.start()
     bl.run_many(grasps)
     tm_base = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
+    del r
+    return {"tracemalloc_peak_ours_primitive_MB": tm_ours / 2**20,
+            "tracemalloc_peak_baseline_MB": tm_base / 2**20,
+            "jax_live_buffers_after_batch_MB": jax_live / 2**20}
+
+
+def _main_record(p, obj, desc, c, grasps, lp_g, warm, rr, res_lp, w_lp, mism, memory):
+    """The main section's JSON record."""
+    m = {k: med(v) for k, v in rr["rec"].items()}
+    ratios, targets, met = _main_ratios(m, res_lp, w_lp)
+    res_loop, parts_p, parts_l = rr["res_loop"], rr["parts_p"], rr["parts_l"]
+    warm_p, warm_l, warm_pl = warm["p"], warm["l"], warm["pl"]
     return {
         "object": desc, "S": obj.num_points, "contact": c.describe(), "tws": TWS.describe(),
         "explore": "connected", "count": len(grasps), "lp_count": len(lp_g), "lp_baseline_count": len(res_lp),
         "reps": p["reps"],
         "default_primitive_kernel": "native" if native_loops() else "lanes",
-        "lanes_regions_identical": same_lanes,
-        "warmup": {"primitive_s": warm_p_wall, "primitive_compile_s": warm_p.timing_s["compile"],
-                   "primitive_lanes_s": warm_pl_wall, "primitive_lanes_compile_s": warm_pl.timing_s["compile"],
-                   "lp_s": warm_l_wall, "lp_compile_s": warm_l.timing_s["compile"]},
-        "s_per_grasp_median": m, "s_per_grasp_reps": rec,
+        "lanes_regions_identical": rr["same_lanes"],
+        "warmup": {"primitive_s": warm["p_wall"], "primitive_compile_s": warm_p.timing_s["compile"],
+                   "primitive_lanes_s": warm["pl_wall"], "primitive_lanes_compile_s": warm_pl.timing_s["compile"],
+                   "lp_s": warm["l_wall"], "lp_compile_s": warm_l.timing_s["compile"]},
+        "s_per_grasp_median": m, "s_per_grasp_reps": rr["rec"],
         "grasps_per_s": {k: 1.0 / v for k, v in m.items()},
         "ours_primitive_parts_s_per_grasp": {k: med([q[k] for q in parts_p]) for k in parts_p[0]},
         "ours_lp_parts_s_per_grasp": {k: med([q[k] for q in parts_l]) for k in parts_l[0]},
-        "baseline_loop_median_single_grasp_s": med(each_loop),
-        "baseline_zone_median_single_grasp_s": med(each_zone),
+        "baseline_loop_median_single_grasp_s": med(rr["each_loop"]),
+        "baseline_zone_median_single_grasp_s": med(rr["each_zone"]),
         "baseline_loop_parts_median_s": {k: med([x.timing_s[k] for x in res_loop]) for k in res_loop[0].timing_s},
         "baseline_tests_per_grasp": float(np.mean([x.tests for x in res_loop])),
         "baseline_lp_s_per_grasp": w_lp / len(res_lp) if res_lp else float("nan"),
@@ -273,10 +285,30 @@ def section_main(p, log):
         "ours_lp_host_decisions_per_grasp": float(warm_l.host_decisions.mean()),
         "mean_icr_points": {"primitive": float(warm_p.sizes.sum(1).mean()), "lp": float(warm_l.sizes.sum(1).mean())},
         "ratios": ratios, "targets": targets, "target_met": met, "mismatches": mism,
-        "memory": {"tracemalloc_peak_ours_primitive_MB": tm_ours / 2**20,
-                   "tracemalloc_peak_baseline_MB": tm_base / 2**20,
-                   "jax_live_buffers_after_batch_MB": jax_live / 2**20},
+        "memory": memory,
     }
+
+
+def section_main(p, log):
+    obj, desc = make_object("cup", 0)
+    c = contact_for()
+    grasps = icr.random_grasps(obj, c, n_fingers=4, count=p["main_count"], seed=0)
+    lp_g = grasps[:p["lp_count"]]
+    W = icr.primitive_wrenches(obj, c)
+    log(f"main: {len(grasps)} grasps ({len(lp_g)} for LP), {p['reps']} interleaved repeats")
+    warm = _main_warmup(obj, grasps, lp_g, c, log)
+    bl = Baseline(obj, c, TWS, "primitive", "loop")
+    bz = Baseline(obj, c, TWS, "primitive", "zone")
+    rr = _main_repeats(p, obj, c, grasps, lp_g, W, bl, bz, warm, log)
+    # LP baseline (slow: thousands of linprog calls per grasp): a few grasps, once
+    blp = Baseline(obj, c, TWS, "lp")
+    res_lp, w_lp = blp.run_many(lp_g[:p["lp_base_count"]])
+    log(f"  baseline LP on {len(res_lp)} grasps: {w_lp / max(len(res_lp), 1):.2f} s per grasp")
+    mism = {"primitive_loop": compare_regions(rr["res_loop"], warm["p"]),
+            "primitive_zone": compare_regions(rr["res_zone"], warm["p"]),
+            "lp": compare_regions(res_lp, warm["l"])}
+    memory = _main_memory(obj, grasps, c, bl)
+    return _main_record(p, obj, desc, c, grasps, lp_g, warm, rr, res_lp, w_lp, mism, memory)
 
 
 def section_batch(p, log):
