@@ -101,21 +101,87 @@ def stl_load(mesh, stage) -> dict:
     return {"stl_load_s": round(time.perf_counter() - t0, 3), "stl_vertices_match": ok}
 
 
-def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
-    sys.path.insert(0, REPO)
-    import numpy as np
-
-    rec = {"target": target, "stages": {}}
-
+def _stage_recorder(rec):
+    """``stage(name, t0, **extra)``: record a stage's seconds since ``t0`` and the peak RSS so far in ``rec``."""
     def stage(name, t0, **extra):
         rec["stages"][name] = {"seconds": round(time.perf_counter() - t0, 3), "peak_rss_gib": round(peak_gib(), 3),
                                **extra}
+    return stage
 
+
+def _mesh_stage(target, stage):
     t0 = time.perf_counter()
     mesh = refined_cup(target)
     if mesh.volume < 0:  # cup.obj is wound inwards: re-wind so that negated trimesh normals point in
         mesh.invert()
     stage("mesh", t0, vertices=len(mesh.vertices), faces=len(mesh.faces))
+    return mesh
+
+
+def _setup_stages(obj, contact, batch_count, stage):
+    """The wrench table and the grasps (one for compute_icr, ``batch_count`` for the batch)."""
+    import icr_jax as icr
+
+    t0 = time.perf_counter()
+    from icr_jax.wrenches import wrench_table
+    wrench_table(obj, contact)
+    stage("wrench_table", t0)
+    t0 = time.perf_counter()
+    grasps = icr.random_grasps(obj, contact, n_fingers=4, count=1 + batch_count, seed=0)
+    stage("random_grasps", t0)
+    return grasps
+
+
+def _timing(r):
+    return {k: round(v, 3) for k, v in r.timing_s.items()}
+
+
+def _compute_stages(obj, grasps, contact, tws, batch_count, stage):
+    """compute_icr and compute_icr_batch, each first (compiling) and again; their results."""
+    import icr_jax as icr
+
+    t0 = time.perf_counter()
+    r1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
+    stage("compute_icr_first", t0, sizes=r1.sizes.tolist(), timing_s=_timing(r1))
+    t0 = time.perf_counter()
+    r2 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
+    stage("compute_icr_again", t0, timing_s=_timing(r2))
+    assert [list(a) for a in r1.regions] == [list(a) for a in r2.regions]
+
+    t0 = time.perf_counter()
+    b = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
+    stage("compute_icr_batch_first", t0, count=batch_count, sizes=b.sizes.tolist(), status=b.status.tolist(),
+          timing_s=_timing(b))
+    t0 = time.perf_counter()
+    b2 = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
+    stage("compute_icr_batch_again", t0, timing_s=_timing(b2))
+    assert (b.masks == b2.masks).all()
+    # the batch agrees with single-grasp calls
+    one = icr.compute_icr(obj, grasps[1], contact=contact, tws=tws)
+    assert (one.masks == b.masks[0]).all()
+    return [r1, r2, b, b2, one]
+
+
+def _dense_stages(obj, grasps, contact, tws, stage):
+    """explore="all" tests every vertex (the dense pass): bounded memory, time ~ S; its results."""
+    import icr_jax as icr
+
+    t0 = time.perf_counter()
+    d1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws, explore="all")
+    stage("compute_icr_all_first", t0, sizes=d1.sizes.tolist())
+    t0 = time.perf_counter()
+    d2 = icr.compute_icr_batch(obj, grasps[:1], contact=contact, tws=tws, explore="all")
+    stage("compute_icr_batch_all_first", t0, sizes=d2.sizes.tolist())
+    assert (d2.masks[0] == d1.masks).all()
+    return [d1, d2]
+
+
+def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
+    sys.path.insert(0, REPO)
+
+    rec = {"target": target, "stages": {}}
+    stage = _stage_recorder(rec)
+    mesh = _mesh_stage(target, stage)
     rec.update(stl_load(mesh, stage))
     if stl_only:
         rec["num_vertices"], rec["num_faces"] = len(mesh.vertices), len(mesh.faces)
@@ -133,44 +199,11 @@ def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
 
     contact = icr.Frictional(mu=0.5, edges=8)
     tws = icr.InsphereTWS(0.75)
-    t0 = time.perf_counter()
-    from icr_jax.wrenches import wrench_table
-    wrench_table(obj, contact)
-    stage("wrench_table", t0)
-
-    t0 = time.perf_counter()
-    grasps = icr.random_grasps(obj, contact, n_fingers=4, count=1 + batch_count, seed=0)
-    stage("random_grasps", t0)
-
-    t0 = time.perf_counter()
-    r1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
-    stage("compute_icr_first", t0, sizes=r1.sizes.tolist(), timing_s={k: round(v, 3) for k, v in r1.timing_s.items()})
-    t0 = time.perf_counter()
-    r2 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
-    stage("compute_icr_again", t0, timing_s={k: round(v, 3) for k, v in r2.timing_s.items()})
-    assert [list(a) for a in r1.regions] == [list(a) for a in r2.regions]
-
-    t0 = time.perf_counter()
-    b = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
-    stage("compute_icr_batch_first", t0, count=batch_count, sizes=b.sizes.tolist(), status=b.status.tolist(),
-          timing_s={k: round(v, 3) for k, v in b.timing_s.items()})
-    t0 = time.perf_counter()
-    b2 = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
-    stage("compute_icr_batch_again", t0, timing_s={k: round(v, 3) for k, v in b2.timing_s.items()})
-    assert (b.masks == b2.masks).all()
-    # the batch agrees with single-grasp calls
-    one = icr.compute_icr(obj, grasps[1], contact=contact, tws=tws)
-    assert (one.masks == b.masks[0]).all()
-
+    grasps = _setup_stages(obj, contact, batch_count, stage)
+    # results held to the end: each stage's peak RSS includes those of the stages before it
+    held = _compute_stages(obj, grasps, contact, tws, batch_count, stage)
     if obj.num_points <= DENSE_MAX:
-        # explore="all" tests every vertex (the dense pass): bounded memory, time ~ S
-        t0 = time.perf_counter()
-        d1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws, explore="all")
-        stage("compute_icr_all_first", t0, sizes=d1.sizes.tolist())
-        t0 = time.perf_counter()
-        d2 = icr.compute_icr_batch(obj, grasps[:1], contact=contact, tws=tws, explore="all")
-        stage("compute_icr_batch_all_first", t0, sizes=d2.sizes.tolist())
-        assert (d2.masks[0] == d1.masks).all()
+        held += _dense_stages(obj, grasps, contact, tws, stage)
 
     rec["peak_rss_gib"] = round(peak_gib(), 3)
     rec["under_limit"] = rec["peak_rss_gib"] < LIMIT_GIB
@@ -178,6 +211,7 @@ def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
     rec["compute_icr_first_s"] = rec["stages"]["compute_icr_first"]["seconds"]
     rec["batch_s"] = rec["stages"]["compute_icr_batch_again"]["seconds"]
     rec["batch_first_s"] = rec["stages"]["compute_icr_batch_first"]["seconds"]
+    del held
     return rec
 
 
