@@ -28,7 +28,8 @@ PICS = Path(tempfile.mkdtemp(prefix="icr_jax_"))  # pictures go to a scratch fol
 '''
 
 
-def quickstart():
+def _quickstart_object():
+    """The introduction, the setup and the cup."""
     return [
         md("""
 # icr_jax quickstart: the cup
@@ -53,6 +54,12 @@ print(obj.name, obj.num_points, "vertices,", len(obj.faces), "faces")
 print("origin:", obj.origin_kind, obj.origin, " lambda =", round(obj.lam, 5), "m")
 print("default grasp:", data.CUP_GRASP)
 '''),
+    ]
+
+
+def _quickstart_regions():
+    """The regions with the primitive and the LP test, and a warm call's time."""
+    return [
         md("""
 ## Regions with the primitive test (paper Alg. 3)
 
@@ -90,6 +97,12 @@ t = time.perf_counter()
 icr.compute_icr(obj, data.CUP_GRASP, contact=contact, tws=tws, test="lp")
 print(f"LP, warm: {1e3 * (time.perf_counter() - t):.1f} ms")
 '''),
+    ]
+
+
+def _quickstart_pictures():
+    """Static pictures and the optional plotly figure."""
+    return [
         md("## Pictures"),
         code('''
 display(Image(plot.render_png(obj, prim, PICS / "prim.png", views=("front", "back", "top"), dpi=80)))
@@ -105,6 +118,12 @@ try:
 except ImportError as exc:
     print(exc)
 '''),
+    ]
+
+
+def _quickstart_analysis():
+    """Region centres, the uncertainty grasp index and the JSON record."""
+    return [
         md("""
 ## Region centres and the uncertainty grasp index
 
@@ -131,6 +150,11 @@ print(sorted(j))
 print(j["conditions"])
 '''),
     ]
+
+
+def quickstart():
+    """The cup: primitive and LP regions, pictures, region centres and saving a result."""
+    return _quickstart_object() + _quickstart_regions() + _quickstart_pictures() + _quickstart_analysis()
 
 
 def sweep():
@@ -193,7 +217,8 @@ print("grasp", grasps[i].tolist(), "sizes", single.sizes.tolist())
     ]
 
 
-def contact_models():
+def _contact_frictionless():
+    """The introduction, the setup and a 7-finger frictionless grasp."""
     return [
         md("""
 # Contact models and task wrench spaces
@@ -227,6 +252,12 @@ print("grasp", g7.tolist())
 print("sizes", r7.sizes.tolist(), " insphere radius", round(r7.insphere_radius, 4))
 display(Image(plot.render_png(obj, r7, PICS / "frictionless.png", views=("front", "back", "top"), dpi=70)))
 '''),
+    ]
+
+
+def _contact_friction_models():
+    """Frictional and soft-finger contacts on the same grasp."""
+    return [
         md("## Frictional and soft-finger contacts on the same grasp"),
         code('''
 grasp = data.CUP_GRASP
@@ -244,6 +275,12 @@ for name, r in res.items():
     display(Image(plot.render_png(obj, r, PICS / f"{name.split()[0]}.png", views=("front", "back"), dpi=70,
                                   title=name)))
 '''),
+    ]
+
+
+def _contact_tws():
+    """A ball against finite task wrench spaces."""
+    return [
         md("""
 ## A ball against a finite task wrench space
 
@@ -267,6 +304,11 @@ for name, t in [("ball", sphere), ("cross-polytope", cross), ("gravity", gravity
         assert all(set(a) <= set(b) for a, b in zip(ball.regions, out.regions))
 '''),
     ]
+
+
+def contact_models():
+    """Frictionless, frictional and soft-finger contacts; ball and finite task wrench spaces."""
+    return _contact_frictionless() + _contact_friction_models() + _contact_tws()
 
 
 NOTEBOOKS = {
