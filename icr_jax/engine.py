@@ -32,7 +32,7 @@ from .icr import (check_grasp, check_options, conditions, default_contact, defau
 from .method import Method
 from .preparation import check_grasps, check_object, check_prepared, host_threads, prepare_stream
 from .result import BatchResult, ICRResult, Status
-from .runner import Runner, ShapeKey, ShapeRegistry, sharded_grow
+from .runner import Runner, ShapeRegistry
 from .schedule import NATIVE_BATCH, Schedule
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
@@ -158,7 +158,6 @@ class Engine:
         self.last_calls: tuple = ()
         self._pools = _Pools()
         self._tables: dict = {}
-        self._sharded: dict = {}
         self._lock = threading.Lock()
 
     def __enter__(self):
@@ -208,16 +207,6 @@ class Engine:
         if d > n:
             raise InvalidOptionError(f"devices must be an integer in 1..{n}, got {d!r}")
         return d
-
-    def sharded_kernel(self, key: ShapeKey):
-        """The growth kernel of ``key`` spread over ``key.devices`` devices (runner.sharded_grow)."""
-        k = (key.kernel, key.test, key.lanes, key.queue, key.chunk, key.devices)
-        with self._lock:
-            fn = self._sharded.get(k)
-            if fn is None:
-                fn = self._sharded[k] = sharded_grow(key.devices, key.kernel == "native", key.test, key.lanes,
-                                                     key.queue, key.chunk)
-        return fn
 
     # ------------------------------------------------------------------ runs
 

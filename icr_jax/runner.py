@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -82,9 +83,16 @@ class ShapeRegistry:
         return out, after > before
 
 
-def sharded_grow(devices: int, native: bool, test: str, lanes: int, Q: int, chunk: int):
-    """The growth kernel over ``devices`` local devices: jit of shard_map, the problem arrays
-    split along their first axis, the wrench and neighbour tables and the facet table replicated."""
+@partial(jax.jit, static_argnames=("devices", "native", "test", "lanes", "Q", "chunk"))
+def sharded_grow(W, nbr, seeds, table, overrides, band, optimistic, *, devices: int, native: bool, test: str,
+                 lanes: int, Q: int, chunk: int):
+    """The growth kernel over ``devices`` local devices: shard_map with the problem arrays split
+    along their first axis, the wrench and neighbour tables and the facet table replicated.
+
+    One jitted function for every engine (its static arguments pick the kernel), so engines of
+    other contact models with the same shapes reuse its compiled kernels.  Returns member,
+    undecided (F, S) and overflow (F,).
+    """
     P = jax.sharding.PartitionSpec
     mesh = jax.sharding.Mesh(np.array(jax.local_devices()[:devices]), ("problems",))
     split = P("problems")
@@ -99,8 +107,8 @@ def sharded_grow(devices: int, native: bool, test: str, lanes: int, Q: int, chun
         return g.member, g.undecided, g.overflow
 
     specs = (P(), P(), split, ZoneTable(split, split, P(), P()), split, split, P())
-    return jax.jit(jax.shard_map(grow, mesh=mesh, in_specs=specs, out_specs=(split, split, split),
-                                 check_vma=False))
+    return jax.shard_map(grow, mesh=mesh, in_specs=specs, out_specs=(split, split, split),
+                         check_vma=False)(W, nbr, seeds, table, overrides, band, optimistic)
 
 
 class _Layout(NamedTuple):
@@ -287,9 +295,10 @@ class Runner:
             ok, und = np.array(ok)[:, :self.S], np.array(und)[:, :self.S]
             return (ok, und if und.any() else None, np.zeros(len(ok), bool)), c
         if key.devices > 1:
-            fn = self.engine.sharded_kernel(key)
-            out, c = reg.call(key, fn, lambda: jax.device_get(fn(
-                self.Wd, self.nbd, seeds, lay.zones, lay.overrides, lay.band, np.bool_(optimistic))))
+            out, c = reg.call(key, sharded_grow, lambda: jax.device_get(sharded_grow(
+                self.Wd, self.nbd, seeds, lay.zones, lay.overrides, lay.band, np.bool_(optimistic),
+                devices=key.devices, native=key.kernel == "native", test=key.test, lanes=key.lanes,
+                Q=key.queue, chunk=key.chunk)))
             ok, und, overflow = (np.array(x) for x in out)
             return (ok, und if und.any() else None, overflow), c
         if key.kernel == "native":
