@@ -15,7 +15,8 @@ result files of every run are compared byte for byte with the first run's.  Then
 scheduler's overhead per task: the round trip of trivial tasks on a LocalCluster of 1 and of 2
 workers (submit to result, per task, over ``--tasks`` tasks in flight at once).
 
-Run:  python bench/sweep_speed.py                   (512 grasps per contact model, 1 repeat)
+Run:  python bench/sweep_speed.py                   (4096 grasps per contact model in chunks of 256:
+                                                     32 tasks of about a second each, 1 repeat)
       python bench/sweep_speed.py --count 128 --chunk-size 32 --repeats 2
 Writes bench/results/sweep_speed.json (or --out DIR).
 """
@@ -89,8 +90,8 @@ def task_overhead(n_workers: int, n_tasks: int) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=512, help="grasps per contact model (default 512)")
-    ap.add_argument("--chunk-size", type=int, default=64, dest="chunk_size")
+    ap.add_argument("--count", type=int, default=4096, help="grasps per contact model (default 4096)")
+    ap.add_argument("--chunk-size", type=int, default=256, dest="chunk_size")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--tasks", type=int, default=500, help="trivial tasks for the scheduler overhead")
