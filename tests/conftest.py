@@ -12,7 +12,9 @@
 """
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
 from functools import lru_cache
 from pathlib import Path
@@ -30,7 +32,10 @@ for p in (str(REPO), str(TESTS_DIR)):
 # compiled by one of them is loaded by the others, and again after ``jax.clear_caches()`` below.
 # The threshold is low because most kernels here compile in 0.3-3 s.  On CPUs whose cache entries
 # jaxlib refuses to reload (jax-ml/jax#38445) this only costs the writes.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="icr-jax-test-cache-"))
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:   # the xdist workers inherit the controller's
+    _cache = tempfile.mkdtemp(prefix="icr-jax-test-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
 import jax

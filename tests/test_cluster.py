@@ -1,7 +1,8 @@
 """Sweeps on Dask (icr_jax.cluster): the same bytes as one process, and nothing lost when a
 worker dies mid-task.
 
-One LocalCluster of 2 single-threaded worker processes for the module; tiny sweeps of the cup.
+One LocalCluster of 2 single-threaded worker processes for the slow tests; tiny sweeps of the
+cup.  The worker plugin's own set-up runs quick, on stand-in workers.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from icr_jax import data, sweep  # noqa: E402
 from icr_jax.sweep_files import read_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-pytestmark = pytest.mark.slow   # a LocalCluster's start and its workers' compiles take tens of seconds
+# a LocalCluster's start and its workers' compiles take tens of seconds: those tests are slow
 
 CONDS = sweep.grid([icr.Frictional(mu=0.5, edges=6)], [icr.InsphereTWS(0.75)], ["primitive", "lp"])
 KW = dict(conditions=CONDS, count=8, seed=4, chunk_size=2)
@@ -48,6 +49,7 @@ def client():
     cluster.close()
 
 
+@pytest.mark.slow
 def test_two_workers_write_the_same_bytes(one_process, client, tmp_path):
     out = tmp_path / "two"
     s = sweep.run_sweep(data.cup(), out, client=client, **KW)
@@ -59,6 +61,7 @@ def test_two_workers_write_the_same_bytes(one_process, client, tmp_path):
     assert ran <= pids and os.getpid() not in ran
 
 
+@pytest.mark.slow
 def test_a_killed_worker_loses_nothing(one_process, client, tmp_path):
     """SIGKILL the worker that holds a task when the first chunk comes back: the scheduler runs
     its task again elsewhere, and the folder ends exactly as the one-process sweep's."""
@@ -83,6 +86,7 @@ def test_a_killed_worker_loses_nothing(one_process, client, tmp_path):
     assert sweep.load_sweep(out).complete
 
 
+@pytest.mark.slow
 def test_cli_workers_2_same_bytes(one_process, tmp_path):
     """``icr-jax sweep ... --workers 2`` (a LocalCluster of its own) against the in-process sweep."""
     out = tmp_path / "cli"
@@ -94,6 +98,7 @@ def test_cli_workers_2_same_bytes(one_process, tmp_path):
     assert _result_files(out) == _result_files(one_process)
 
 
+@pytest.mark.slow
 def test_slurm_example_builds_its_job_script():
     """The README's dask-jobqueue example: the job script it would submit (no queue here)."""
     jq = pytest.importorskip("dask_jobqueue", reason="dask-jobqueue (in the cluster extra)")
@@ -105,3 +110,28 @@ def test_slurm_example_builds_its_job_script():
                  "#SBATCH -t 02:00:00", "source ~/venv/bin/activate"):
         assert line in script, script
     assert "distributed.cli.dask_worker" in script and "--nthreads 1" in script
+
+
+class _StandIn:
+    """What SweepWorker.setup reads of a Dask worker: its task threads (``state.nthreads``)."""
+
+    def __init__(self, nthreads):
+        self.state = type("State", (), {"nthreads": nthreads})()
+
+
+@pytest.mark.parametrize("given, want", [(None, 3), (2, 2)])
+def test_worker_plugin_uses_the_workers_threads(given, want):
+    from icr_jax.cluster import SweepWorker
+    obj = data.cup()
+    args = sweep.sweep_arguments(obj, CONDS, 8, 4, 4, 2, "float32")
+    kw = {} if given is None else {"threads": given}
+    plugin = SweepWorker(obj, CONDS, args, kw, zone_rows="chunk")
+    plugin.setup(_StandIn(3))
+    try:
+        assert plugin.runner is not None
+        assert plugin.batch_kwargs["threads"] == want          # a user's threads= wins
+        assert plugin.runner.batch_kwargs["threads"] == want
+        assert kw == ({} if given is None else {"threads": given})   # the caller's dict is untouched
+    finally:
+        plugin.teardown(_StandIn(3))
+    assert plugin.runner is None

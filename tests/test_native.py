@@ -100,9 +100,9 @@ def test_native_kernel_is_one_native_call():
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
 
-@pytest.mark.parametrize("dtype", [np.float32, pytest.param(np.float64, marks=pytest.mark.slow)])
-@pytest.mark.parametrize("mu, L, seed", [pytest.param(0.5, 8, 3, marks=pytest.mark.slow), pytest.param(0.2, 6, 4, marks=pytest.mark.slow),
-                                         pytest.param(0.8, 10, 5, marks=pytest.mark.slow)])
+@pytest.mark.slow   # the quick suite compares the two kernels through compute_icr_batch
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), (0.2, 6, 4), (0.8, 10, 5)])
 def test_native_equals_lanes(dtype, mu, L, seed):
     Wd, nbd, seeds, table, ov, band = _problems("cup", mu, L, 12, seed, dtype)
     for optimistic in (True, False):
