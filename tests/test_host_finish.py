@@ -25,6 +25,9 @@ from icr_jax.wrenches import wrench_table
 
 from conftest import icr_obj
 
+# the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
+pytestmark = pytest.mark.xdist_group("test_host_finish")
+
 CONTACT = icr.Frictional(mu=0.5, edges=8, centre_wrench=True)
 TWS = icr.InsphereTWS(0.75)
 

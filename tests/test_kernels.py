@@ -22,6 +22,9 @@ from icr_jax.result import Status
 from icr_jax.wrenches import primitive_wrenches
 from icr_jax.zones import SearchZones
 
+# the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
+pytestmark = pytest.mark.xdist_group("test_kernels")
+
 TWS = icr.InsphereTWS(0.75)
 SMALL = icr.Frictional(mu=0.5, edges=4)      # the quick tests: smaller hulls, fewer columns
 FULL = icr.Frictional(mu=0.5, edges=8)       # the paper's benchmark contact

@@ -27,6 +27,9 @@ import icr_jax as icr
 from icr_jax import data, sweep
 from icr_jax.errors import SweepError
 
+# the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
+pytestmark = pytest.mark.xdist_group("test_sweep")
+
 REPO = Path(__file__).resolve().parent.parent
 ARGS = ["cup", "--mu", "0.5", "0.8", "--edges", "6", "--test", "primitive", "lp", "--count", "6",
         "--fingers", "4", "--seed", "3", "--chunk-size", "2", "--progress", "lines"]
