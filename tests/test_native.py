@@ -100,6 +100,25 @@ def test_native_kernel_is_one_native_call():
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
 
+@pytest.mark.parametrize("native", [True, pytest.param(False, marks=pytest.mark.slow)])
+def test_sharded_kernel_on_one_device_equals_the_kernel(native):
+    """runner.sharded_grow (the kernel every engine uses over several devices; the two-device run
+    is in test_sharding.py) on this process's one device: the plain kernel's masks and flags."""
+    from icr_jax.runner import sharded_grow
+    Wd, nbd, seeds, table, ov, band = _problems("cup", 0.5, 6, 2, 1, np.float64)
+    got = sharded_grow(Wd, nbd, seeds, table, ov, band, np.bool_(True), devices=1, native=native,
+                       test="primitive", lanes=8, Q=512, chunk=8)
+    if native:
+        want = growth.grow_native(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(ov), jnp.asarray(band), True,
+                                  queue_capacity=512)
+    else:
+        want = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, jnp.asarray(ov), jnp.asarray(band),
+                                test="primitive", lanes=8, queue_capacity=512, chunk=8)
+    for x, y in zip(got, want[:3]):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert np.asarray(got[0]).sum() > len(seeds)          # the regions grew beyond the seeds
+
+
 @pytest.mark.slow   # the quick suite compares the two kernels through compute_icr_batch
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), (0.2, 6, 4), (0.8, 10, 5)])
