@@ -52,7 +52,7 @@ class SweepWorker(WorkerPlugin):
         if self.batch_kwargs.get("threads") is None:
             # as many Qhull threads as the worker has task threads: the cluster already runs one
             # worker per core, and more threads per worker would only contend for the same cores
-            self.batch_kwargs["threads"] = max(1, int(getattr(getattr(worker, "state", None), "nthreads", 1) or 1))
+            self.batch_kwargs["threads"] = worker.state.nthreads
         self.runner = ChunkRunner(self.obj, self.conditions, self.arguments, self.batch_kwargs, self.zone_rows)
 
     def teardown(self, worker) -> None:

@@ -21,9 +21,9 @@ from icr_jax import data, sweep  # noqa: E402
 from icr_jax.sweep_files import read_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-# the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
+# the module on one xdist worker (--dist loadgroup), so its module fixtures are built once; the
+# tests on the LocalCluster are slow (its start and its workers' compiles take tens of seconds)
 pytestmark = pytest.mark.xdist_group("test_cluster")
-# a LocalCluster's start and its workers' compiles take tens of seconds: those tests are slow
 
 CONDS = sweep.grid([icr.Frictional(mu=0.5, edges=6)], [icr.InsphereTWS(0.75)], ["primitive", "lp"])
 KW = dict(conditions=CONDS, count=8, seed=4, chunk_size=2)
