@@ -35,6 +35,7 @@ import glob
 import itertools
 import math
 import os
+import threading
 import time
 from typing import Callable, NamedTuple, Optional, Sequence
 
@@ -172,16 +173,22 @@ class ChunkRunner:
     through JAX, the compiled kernels).
 
     ``run(g, k)`` gives the chunk file's bytes and its timing; it depends on the header only.
+    ``parallel``: chunks whose regions ``run_all`` computes at once (default 2 where the batch
+    keywords leave at least 2 host threads, else 1); speed only.
     """
 
-    def __init__(self, obj: GraspObject, conditions, arguments: dict, batch_kwargs: dict, zone_rows=None):
+    def __init__(self, obj: GraspObject, conditions, arguments: dict, batch_kwargs: dict, zone_rows=None,
+                 parallel: Optional[int] = None):
         from .sampling import thread_count
         self.obj, self.conditions, self.args, self.batch_kwargs = obj, list(conditions), arguments, batch_kwargs
         self.zone_rows = zone_rows
         self._rows = {}   # cone columns -> the zone rows of this process's kernels so far
+        self._rows_lock = threading.Lock()
         self.groups = _groups(self.conditions)
         self.sweep_id = sweep_id(arguments)
         self._threads = thread_count(batch_kwargs.get("threads"))
+        # chunks whose regions run_all computes at once: two where there are two host threads
+        self.parallel = min(2, self._threads) if parallel is None else _check_int("parallel", parallel, 1)
         self._pool = None
         self._wrenches = {}   # contact model -> wrench_table(obj, contact), for the draws
 
@@ -247,26 +254,50 @@ class ChunkRunner:
             return self.zone_rows
         need = max((rows_needed(h) for h in hulls if h is not None), default=1)
         key = contact.num_columns()
-        self._rows[key] = max(ladder_rows(need), self._rows.get(key, 0))
-        return self._rows[key]
+        with self._rows_lock:   # run_all's threads
+            self._rows[key] = max(ladder_rows(need), self._rows.get(key, 0))
+            return self._rows[key]
 
     def run(self, g: int, k: int):
         """``finish(g, k, draw(g, k))``."""
         return self.finish(g, k, self.draw(g, k))
 
     def run_all(self, todo):
-        """(g, k, bytes, timing) of every chunk of ``todo`` in order, each chunk's grasps drawn in a
-        background thread while the previous chunk's regions are computed (Qhull beside the
-        kernels, which leave cores idle between calls)."""
-        from concurrent.futures import ThreadPoolExecutor
+        """(g, k, bytes, timing) of every chunk of ``todo``, in the order they finish.
 
-        todo = list(todo)
-        with ThreadPoolExecutor(1, thread_name_prefix="icr_jax-sweep-draw") as bg:
-            ahead = bg.submit(self.draw, *todo[0]) if todo else None
-            for i, (g, k) in enumerate(todo):
-                drawn = ahead.result()
-                ahead = bg.submit(self.draw, *todo[i + 1]) if i + 1 < len(todo) else None
-                yield (g, k) + self.finish(g, k, drawn)
+        ``parallel`` chunks have their regions computed at once, in threads (one chunk's kernel
+        compile or host work beside the other's kernels: a compile uses one core), and the
+        grasps of the next ``parallel + 1`` chunks are drawn ahead in a background thread
+        (Qhull beside the kernels).  The bytes of a chunk do not depend on the order.
+        """
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
+
+        todo, par = list(todo), self.parallel
+        with ThreadPoolExecutor(1, thread_name_prefix="icr_jax-sweep-draw") as bg, \
+                ThreadPoolExecutor(par, thread_name_prefix="icr_jax-sweep-regions") as fin:
+            draws, running = [], {}
+            try:
+                for i, (g, k) in enumerate(todo):
+                    while len(draws) < min(i + par + 1, len(todo)):
+                        draws.append(bg.submit(self.draw, *todo[len(draws)]))
+                    if len(running) == par:
+                        yield from _finished(running, FIRST_COMPLETED)
+                    drawn, draws[i] = draws[i].result(), None
+                    running[fin.submit(self.finish, g, k, drawn)] = (g, k)
+                yield from _finished(running, None)
+            finally:   # an error or a driver that stopped early: no more draws or regions
+                for f in [d for d in draws if d is not None] + list(running):
+                    f.cancel()
+
+
+def _finished(running: dict, return_when):
+    """Pop and yield (g, k, bytes, timing) of the futures of ``running`` ({future: (g, k)}) that
+    finish first (``return_when=FIRST_COMPLETED``) or of all of them (None), in (g, k) order."""
+    from concurrent.futures import ALL_COMPLETED, wait
+
+    done, _ = wait(list(running), return_when=return_when or ALL_COMPLETED)
+    for f in sorted(done, key=running.get):
+        yield running.pop(f) + f.result()
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -327,7 +358,7 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
               n_fingers: int = 4, seed: int = 0, contact=None, tws=None, test: str = "primitive",
               explore: str = "connected", chunk_size: int = 64, dtype=None,
               progress: Optional[Callable[[str], None]] = None, bar: bool = False, client=None,
-              zone_rows="chunk", **batch_kwargs) -> dict:
+              worker_writes: bool = False, zone_rows="chunk", **batch_kwargs) -> dict:
     """Run (or resume) a sweep into the folder ``out``; returns the summary.
 
     Args:
@@ -337,7 +368,11 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
       chunk_size: grasps per chunk file (one task).  dtype: device dtype (float32 default).
       progress: called with one line per chunk (e.g. ``print``).  bar: a tqdm progress bar.
       client: a ``dask.distributed.Client``: chunks become tasks on its workers
-        (:mod:`icr_jax.cluster`); the files are the same as without.
+        (:mod:`icr_jax.cluster`); the files are the same as without.  In one process, two
+        chunks are computed at once where there are two host threads (``ChunkRunner.run_all``).
+      worker_writes: with ``client``, the workers write the chunk files into ``out`` themselves
+        (atomically, as the driver would), so ``out`` must be storage they share with this
+        process, at the same path; the driver checks each file and writes the timing files.
       zone_rows: the kernels' zone capacity (:func:`compute_regions`; default "chunk"); speed only.
       batch_kwargs: further keywords for ``compute_icr_batch`` (``threads``, ``lanes``, ...); they
         change speed, not results, and are not part of the sweep's identity.
@@ -352,6 +387,8 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     for k in ("hulls", "prepared"):
         if k in batch_kwargs:
             raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
+    if worker_writes and client is None:
+        raise SweepError("worker_writes=True needs client= (Dask workers that write the chunk files)")
     args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
     say = progress or (lambda line: None)
     out = os.fspath(out)
@@ -362,7 +399,8 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     tasks = [(g, k) for g in range(len(args["groups"])) for k in range(n_chunks)]
     todo = [t for t in tasks if not check_chunk(out, args, sid, *t)]
     t_all = time.perf_counter()
-    _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, len(tasks), say, bar, client, zone_rows)
+    _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, len(tasks), say, bar, client, zone_rows,
+                    worker_writes)
     summary = summary_of(load_sweep(out), n_chunks)
     atomic_write(os.path.join(out, SUMMARY), canonical_json(summary, pretty=True).encode())
     done = len(todo)
@@ -383,16 +421,18 @@ def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtyp
     return sweep_arguments(obj, conditions, count, n_fingers, seed, chunk_size, float_dtype(dtype).name)
 
 
-def _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, n_tasks, say, bar, client, zone_rows):
+def _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, n_tasks, say, bar, client, zone_rows,
+                    worker_writes=False):
     """Compute the chunks ``todo`` ((group, chunk) pairs) in this process, or as Dask tasks on
-    ``client``, and write each one into ``out`` as it comes."""
+    ``client``, and write each one into ``out`` as it comes (or check the workers' files)."""
     if client is None:
         runner = ChunkRunner(obj, conditions, args, batch_kwargs, zone_rows)
         results = runner.run_all(todo)
     else:
         from .cluster import run_chunks
         runner = None
-        results = run_chunks(client, obj, conditions, args, batch_kwargs, todo, zone_rows=zone_rows)
+        results = run_chunks(client, obj, conditions, args, batch_kwargs, todo, zone_rows=zone_rows,
+                             out=os.path.abspath(out) if worker_writes else None)
     try:
         _drive(out, results, n_tasks, len(todo), say, bar)
     finally:
@@ -402,14 +442,21 @@ def _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, n_tasks, say
 
 
 def _drive(out, results, n_tasks, n_todo, say, bar) -> None:
-    """Write each finished chunk atomically as it comes (any order), with its timing and progress."""
+    """Write each finished chunk atomically as it comes (any order), with its timing and progress;
+    a chunk that comes without its bytes was written by its worker and must be in ``out``."""
     pbar = None
     if bar and n_todo:
         from tqdm import tqdm
         pbar = tqdm(total=n_todo, unit="chunk", desc="sweep", initial=0)
     try:
         for i, (g, k, blob, timing) in enumerate(results):
-            atomic_write(os.path.join(out, chunk_name(g, k)), blob)
+            path = os.path.join(out, chunk_name(g, k))
+            if blob is not None:
+                atomic_write(path, blob)
+            elif not os.path.isfile(path):
+                raise SweepError(f"a worker wrote {chunk_name(g, k)} but it is not in {out}: with "
+                                 f"worker_writes, the folder must be storage the workers share with the "
+                                 f"driver, at the same path")
             write_timing(out, f"{g:02d}-{k:06d}", timing)
             if pbar is not None:
                 pbar.update(1)

@@ -129,6 +129,25 @@ def test_chunk_grasps_depend_only_on_seed_contact_and_chunk(reference, tmp_path)
     assert sweep.chunk_seed(3, c, 1).generate_state(2).tolist() != sweep.chunk_seed(3, c, 0).generate_state(2).tolist()
 
 
+def test_chunks_computed_at_once_give_the_same_bytes(reference):
+    """run_all computing one chunk at a time and three at once (more than the two it uses by
+    default, and more than a group's chunks) writes the bytes of the reference CLI sweep."""
+    cup = data.cup()
+    args = sweep.sweep_arguments(cup, _conditions(), count=6, n_fingers=4, seed=3, chunk_size=2, dtype="float32")
+    want = {n: (reference / n).read_bytes() for n in CHUNKS}
+    for parallel in (1, 3):
+        runner = sweep.ChunkRunner(cup, _conditions(), args, {}, zone_rows="chunk", parallel=parallel)
+        assert runner.parallel == parallel
+        try:
+            got = {f"chunk-{g:02d}-{k:06d}.json": blob for g, k, blob, _ in runner.run_all(
+                [(g, k) for g in range(2) for k in range(3)])}
+        finally:
+            runner.close()
+        assert got == want, parallel
+    with pytest.raises(icr.SweepError, match="parallel"):
+        sweep.ChunkRunner(cup, _conditions(), args, {}, parallel=0)
+
+
 @pytest.mark.slow   # three sweep processes
 def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     out = tmp_path / "killed"
