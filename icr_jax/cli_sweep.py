@@ -50,6 +50,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="run the chunks on a dask LocalCluster of N single-threaded worker processes")
     x.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the chunks on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
+    d.add_argument("--worker-writes", action="store_true", dest="worker_writes",
+                   help="the workers write the chunk files into --out themselves (it must be storage "
+                        "they share with this process, at the same path)")
     c = p.add_argument_group("conditions (each option with several values spans the grid)")
     c.add_argument("--contact", nargs="+", choices=("frictional", "frictionless", "soft"), default=["frictional"],
                    help="contact models (default: frictional)")
@@ -110,6 +113,8 @@ def conditions_from_args(args: argparse.Namespace) -> list:
 
 def _client(args):
     if args.workers is None and args.scheduler is None:
+        if args.worker_writes:
+            raise CLIError("--worker-writes needs --workers or --scheduler")
         return None, None
     try:
         from .cluster import local_client, connect
@@ -131,7 +136,8 @@ def _run(args: argparse.Namespace) -> int:
     try:
         s = run_sweep(obj, args.out, conditions=conds, count=args.count, n_fingers=args.fingers, seed=args.seed,
                       chunk_size=args.chunk_size, dtype="float64" if args.x64 else None, progress=say,
-                      bar=mode == "bar" and not args.quiet, client=client, batch_size=args.batch_size)
+                      bar=mode == "bar" and not args.quiet, client=client, worker_writes=args.worker_writes,
+                      batch_size=args.batch_size)
     finally:
         if client is not None:
             client.close()

@@ -5,7 +5,11 @@ each worker once, in a :class:`SweepWorker` plugin (``Client.register_plugin``),
 :class:`~icr_jax.sweep.ChunkRunner` for the worker's lifetime (its sampling thread pool, and
 through JAX its compiled kernels) and turns on JAX's persistent compilation cache there.  A task
 draws its chunk's grasps from the header's seed alone and returns the chunk file's bytes; the
-driver writes each file atomically as the task finishes, in any order.
+driver writes each file atomically as the task finishes, in any order.  With
+``run_sweep(..., worker_writes=True)`` the worker writes the chunk file itself, atomically, into
+the sweep folder, which must then be shared storage (e.g. a cluster file system) at the same
+path on the workers and the driver; only the timing comes back, and the driver checks that the
+file is there.
 
 A worker that dies mid-task loses only that task: the scheduler runs it again on another worker
 (up to its ``distributed.scheduler.allowed-failures``), and a task that raises is retried
@@ -18,12 +22,13 @@ duplicated; a killed driver resumes from the chunk files like a one-process swee
 """
 from __future__ import annotations
 
+import os
 from typing import Iterator, Optional
 
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed, get_worker
 
 from .sweep import ChunkRunner
-from .sweep_files import sweep_id
+from .sweep_files import atomic_write, chunk_name, sweep_id
 
 __all__ = ["SweepWorker", "run_chunks", "local_client", "connect", "plugin_name"]
 
@@ -61,15 +66,22 @@ class SweepWorker(WorkerPlugin):
             self.runner = None
 
 
-def compute_chunk(sid: str, g: int, k: int):
-    """The task: (g, k, chunk file bytes, timing), on the worker's kept runner of sweep ``sid``."""
+def compute_chunk(sid: str, g: int, k: int, out: Optional[str] = None):
+    """The task: (g, k, chunk file bytes, timing), on the worker's kept runner of sweep ``sid``;
+    with ``out`` (the sweep folder, shared with the driver) the worker writes the chunk file
+    there and returns None for the bytes.  A retried task writes the same bytes again."""
     plugin = get_worker().plugins[plugin_name(sid)]
-    return (g, k) + plugin.runner.run(g, k)
+    blob, timing = plugin.runner.run(g, k)
+    if out is None:
+        return g, k, blob, timing
+    atomic_write(os.path.join(out, chunk_name(g, k)), blob)
+    return g, k, None, timing
 
 
 def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: dict, todo, zone_rows=None,
-               retries: int = 2, cache_dir: Optional[str] = None) -> Iterator[tuple]:
-    """Submit one task per (group, chunk) of ``todo``; yield (g, k, bytes, timing) as they finish."""
+               retries: int = 2, cache_dir: Optional[str] = None, out: Optional[str] = None) -> Iterator[tuple]:
+    """Submit one task per (group, chunk) of ``todo``; yield (g, k, bytes, timing) as they finish
+    (bytes None where the workers write the files into ``out`` themselves)."""
     if not todo:
         return
     sid = sweep_id(arguments)
@@ -77,7 +89,7 @@ def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: d
     client.register_plugin(SweepWorker(obj, conditions, arguments, batch_kwargs, zone_rows, cache_dir), name=name)
     futures = []
     try:
-        futures = [client.submit(compute_chunk, sid, g, k, key=f"icr_jax-chunk-{sid[:12]}-{g:02d}-{k:06d}",
+        futures = [client.submit(compute_chunk, sid, g, k, out, key=f"icr_jax-chunk-{sid[:12]}-{g:02d}-{k:06d}",
                                  retries=retries) for g, k in todo]
         for fut in as_completed(futures):
             yield fut.result()

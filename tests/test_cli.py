@@ -99,6 +99,13 @@ def test_compute_model_path_needs_grasp(tmp_path, capsys):
     assert json.loads((tmp_path / "x.json").read_text())["conditions"]["model"] == "cup.obj"
 
 
+def test_sweep_worker_writes_needs_workers(tmp_path, capsys):
+    rc, out, err = run_main(["sweep", "cup", "--count", "2", "--worker-writes", "--out", tmp_path / "s"], capsys)
+    assert rc == 1
+    assert "--worker-writes needs --workers or --scheduler" in one_line_error(err)
+    assert not (tmp_path / "s").exists()   # refused before the folder is made
+
+
 def test_render_from_json(tmp_path, capsys):
     res_json = tmp_path / "r.json"
     rc, _, err = run_main(["compute", "cup", "-q", "--json", res_json], capsys)

@@ -89,6 +89,24 @@ def test_a_killed_worker_loses_nothing(one_process, client, tmp_path):
 
 
 @pytest.mark.slow
+def test_workers_writing_the_files_give_the_same_bytes(one_process, client, tmp_path):
+    """worker_writes=True: the workers write the chunk files into the folder (shared storage:
+    here the local disk), the driver only checks them and writes the rest."""
+    out = tmp_path / "shared"
+    s = sweep.run_sweep(data.cup(), out, client=client, worker_writes=True, **KW)
+    assert s["computed_chunks"] == 4
+    assert _result_files(out) == _result_files(one_process)
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]
+    assert len(list(out.glob("timing-00-*.json"))) == 4
+
+
+def test_worker_writes_needs_a_client(tmp_path):
+    with pytest.raises(icr.SweepError, match="worker_writes=True needs client="):
+        sweep.run_sweep(data.cup(), tmp_path / "s", worker_writes=True, **KW)
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
 def test_cli_workers_2_same_bytes(one_process, tmp_path):
     """``icr-jax sweep ... --workers 2`` (a LocalCluster of its own) against the in-process sweep."""
     out = tmp_path / "cli"
