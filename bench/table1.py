@@ -165,7 +165,7 @@ def cell_figures(r, ci, group_timings, n):
             "sub_batches_timed_for_max": len(per_sub), "lp_solves": lp, "host_decisions": host}
 
 
-def run_variant(obj, centre, count, sub, tests, log, save, out, folder):
+def run_variant(obj, centre, count, sub, tests, log, save, out, folder, parallel=1):
     """One variant as one sweep (9 contact models x the tests, ``sub`` grasps per chunk) into
     ``folder``; fill ``out`` with its figures."""
     tws = icr.InsphereTWS(0.75)
@@ -173,7 +173,7 @@ def run_variant(obj, centre, count, sub, tests, log, save, out, folder):
     conds = sweep.grid(contacts, [tws], list(tests))
     t_var = time.perf_counter()
     sweep.run_sweep(obj, folder, conditions=conds, count=count, seed=SEED, chunk_size=sub, zone_rows="chunk",
-                    progress=lambda line: log("    " + line))
+                    parallel=parallel, progress=lambda line: log("    " + line))
     wall = time.perf_counter() - t_var
     res = sweep.load_sweep(folder)
     timings = _timings(folder)
@@ -224,8 +224,8 @@ def _md_header(res):
         f"Model `{res['model']}` (S = {res['S']}), torque origin: the file origin (`center=None`), taken as the "
         f"cup's centre of mass per the issue; the mesh's centre of mass (`center=\"mass\"`) is at "
         f"{res['origin_mass_mm']} mm from it. {res['count']} random 4-finger force-closure grasps per cell "
-        f"(one `icr_jax.sweep` per variant, seed {SEED}, chunks of {res['sub']} grasps, the same grasps for both "
-        "tests), frictional contact, "
+        f"(one `icr_jax.sweep` per variant, seed {SEED}, chunks of {res['sub']} grasps, "
+        f"{res.get('parallel', 1)} computed at once, the same grasps for both tests), frictional contact, "
         "TWS = InsphereTWS(0.75), connected growth (BFS), float32 device decisions re-decided in float64.",
         "",
         f"Machine: {m.get('cpu_model', '')}, {m['cpus_available']} CPUs, {m['platform']}, jax {m['jax']} "
@@ -322,6 +322,10 @@ def _parse_args(argv):
     ap.add_argument("--sweep-dir", default=None,
                     help="keep the sweep folders here (DIR/centre-on, DIR/centre-off; an existing one resumes); "
                          "default: a temporary folder, removed at the end")
+    ap.add_argument("--parallel", type=int, default=1,
+                    help="chunks computed at once (run_sweep's parallel=; default 1, so that each chunk's "
+                         "time and compile figures are its own; 2 shortens the wall time, and the chunks "
+                         "then share the cores)")
     ap.add_argument("--tests", default="primitive,lp", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--host-devices", type=int, default=None,
@@ -368,7 +372,7 @@ def _run_variants(obj, a, count, tests, res, log, save):
         res["variants"][name] = var
         with tempfile.TemporaryDirectory(prefix="table1-") as tmp:
             folder = os.path.join(a.sweep_dir or tmp, f"centre-{name}")
-            run_variant(obj, centre, count, a.sub, tests, log, save, var, folder)
+            run_variant(obj, centre, count, a.sub, tests, log, save, var, folder, a.parallel)
         var["match"] = match_score(var, tests)
         verdict = f" (target < {TARGET_S:.0f} s: {target_verdict(var)})" if target_verdict(var) else ""
         log(f"variant centre {name}: wall {var['wall_s']:.1f} s{verdict}; mean |rel diff| vs paper {var['match'][0]:.3f}")
@@ -412,6 +416,7 @@ def main(argv=None):
 
     obj, obj_mass = _load_cup()
     res = _result_header(obj, obj_mass, count, a.sub, tests, cache)
+    res["parallel"] = a.parallel
     os.makedirs(a.out, exist_ok=True)
 
     def save():

@@ -28,7 +28,8 @@ from typing import Iterator, Optional
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed, get_worker
 
 from .sweep import ChunkRunner
-from .sweep_files import atomic_write, chunk_name, sweep_id
+from .errors import SweepError
+from .sweep_files import HEADER, atomic_write, chunk_name, read_json, sweep_id
 
 __all__ = ["SweepWorker", "run_chunks", "local_client", "connect", "plugin_name"]
 
@@ -70,12 +71,27 @@ def compute_chunk(sid: str, g: int, k: int, out: Optional[str] = None):
     """The task: (g, k, chunk file bytes, timing), on the worker's kept runner of sweep ``sid``;
     with ``out`` (the sweep folder, shared with the driver) the worker writes the chunk file
     there and returns None for the bytes.  A retried task writes the same bytes again."""
+    if out is not None:
+        _check_shared_folder(out, sid)   # before the work: a folder it cannot reach fails at once
     plugin = get_worker().plugins[plugin_name(sid)]
     blob, timing = plugin.runner.run(g, k)
     if out is None:
         return g, k, blob, timing
     atomic_write(os.path.join(out, chunk_name(g, k)), blob)
     return g, k, None, timing
+
+
+def _check_shared_folder(out: str, sid: str) -> None:
+    """SweepError unless ``out`` (as this worker sees it) holds the header of sweep ``sid``."""
+    path = os.path.join(out, HEADER)
+    try:
+        header = read_json(path)
+        same = sweep_id(header["arguments"]) == sid
+    except (SweepError, KeyError, TypeError):
+        same = False
+    if not same:
+        raise SweepError(f"worker_writes: this worker cannot read the sweep's header at {path}; the sweep "
+                         f"folder must be storage the workers share with the driver, at the same path")
 
 
 def run_chunks(client: Client, obj, conditions, arguments: dict, batch_kwargs: dict, todo, zone_rows=None,

@@ -46,8 +46,8 @@ from .errors import SweepError
 from .mesh import GraspObject
 from .result import Status
 from .sweep_files import (FORMAT, HEADER, OLD_FORMATS, SUMMARY, SweepResult, SweepResults, atomic_write,
-                          check_chunk, chunk_name, canonical_json, differences, load_sweep, object_fingerprint,
-                          read_json, summary_of, sweep_id, write_timing)
+                          check_chunk, chunk_arrived, chunk_name, canonical_json, differences, load_sweep,
+                          object_fingerprint, read_json, summary_of, sweep_id, write_timing)
 from .tws import TaskWrenchSpace
 
 __all__ = ["run_sweep", "load_sweep", "Condition", "grid", "chunk_seed", "ChunkRunner", "SweepResult",
@@ -268,7 +268,10 @@ class ChunkRunner:
         ``parallel`` chunks have their regions computed at once, in threads (one chunk's kernel
         compile or host work beside the other's kernels: a compile uses one core), and the
         grasps of the next ``parallel + 1`` chunks are drawn ahead in a background thread
-        (Qhull beside the kernels).  The bytes of a chunk do not depend on the order.
+        (Qhull beside the kernels).  The bytes of a chunk do not depend on the order; its
+        timing does (chunks computed at once share the cores, see ``run_sweep``).  Where a
+        chunk fails, the chunks computed meanwhile are yielded before the error is raised; a
+        caller that stops early waits for the chunks being computed (at most ``parallel``).
         """
         from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
 
@@ -285,19 +288,30 @@ class ChunkRunner:
                     drawn, draws[i] = draws[i].result(), None
                     running[fin.submit(self.finish, g, k, drawn)] = (g, k)
                 yield from _finished(running, None)
-            finally:   # an error or a driver that stopped early: no more draws or regions
+            except Exception:
+                yield from _finished(running, None, raise_first=False)   # the caller still writes them
+                raise
+            finally:   # an error or a caller that stopped early: no more draws or regions
                 for f in [d for d in draws if d is not None] + list(running):
                     f.cancel()
 
 
-def _finished(running: dict, return_when):
+def _finished(running: dict, return_when, raise_first: bool = True):
     """Pop and yield (g, k, bytes, timing) of the futures of ``running`` ({future: (g, k)}) that
-    finish first (``return_when=FIRST_COMPLETED``) or of all of them (None), in (g, k) order."""
+    finish first (``return_when=FIRST_COMPLETED``) or of all of them (None), in (g, k) order;
+    then raise the first failed one's error (``raise_first``) or drop the failed ones."""
     from concurrent.futures import ALL_COMPLETED, wait
 
     done, _ = wait(list(running), return_when=return_when or ALL_COMPLETED)
+    error = None
     for f in sorted(done, key=running.get):
-        yield running.pop(f) + f.result()
+        gk = running.pop(f)
+        if f.cancelled() or f.exception() is not None:
+            error = error or (f.exception() if not f.cancelled() else None)
+            continue
+        yield gk + f.result()
+    if raise_first and error is not None:
+        raise error
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -358,7 +372,8 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
               n_fingers: int = 4, seed: int = 0, contact=None, tws=None, test: str = "primitive",
               explore: str = "connected", chunk_size: int = 64, dtype=None,
               progress: Optional[Callable[[str], None]] = None, bar: bool = False, client=None,
-              worker_writes: bool = False, zone_rows="chunk", **batch_kwargs) -> dict:
+              worker_writes: bool = False, parallel: Optional[int] = None, zone_rows="chunk",
+              **batch_kwargs) -> dict:
     """Run (or resume) a sweep into the folder ``out``; returns the summary.
 
     Args:
@@ -368,8 +383,12 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
       chunk_size: grasps per chunk file (one task).  dtype: device dtype (float32 default).
       progress: called with one line per chunk (e.g. ``print``).  bar: a tqdm progress bar.
       client: a ``dask.distributed.Client``: chunks become tasks on its workers
-        (:mod:`icr_jax.cluster`); the files are the same as without.  In one process, two
-        chunks are computed at once where there are two host threads (``ChunkRunner.run_all``).
+        (:mod:`icr_jax.cluster`); the files are the same as without.
+      parallel: in one process, chunks computed at once (``ChunkRunner.run_all``; default 2
+        where there are two host threads, else 1); speed only.  Above 1 the chunks share the
+        cores, so a timing file's seconds include the others' share, and a kernel compile in
+        one chunk counts as compile time in every chunk whose call it held up: use 1 for
+        per-chunk timings.
       worker_writes: with ``client``, the workers write the chunk files into ``out`` themselves
         (atomically, as the driver would), so ``out`` must be storage they share with this
         process, at the same path; the driver checks each file and writes the timing files.
@@ -389,6 +408,8 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
             raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
     if worker_writes and client is None:
         raise SweepError("worker_writes=True needs client= (Dask workers that write the chunk files)")
+    if parallel is not None and client is not None:
+        raise SweepError("parallel= is for a sweep in one process; with client=, the workers run one chunk a task")
     args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
     say = progress or (lambda line: None)
     out = os.fspath(out)
@@ -400,7 +421,7 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     todo = [t for t in tasks if not check_chunk(out, args, sid, *t)]
     t_all = time.perf_counter()
     _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, len(tasks), say, bar, client, zone_rows,
-                    worker_writes)
+                    worker_writes, parallel)
     summary = summary_of(load_sweep(out), n_chunks)
     atomic_write(os.path.join(out, SUMMARY), canonical_json(summary, pretty=True).encode())
     done = len(todo)
@@ -422,28 +443,30 @@ def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtyp
 
 
 def _compute_chunks(out, obj, conditions, args, batch_kwargs, todo, n_tasks, say, bar, client, zone_rows,
-                    worker_writes=False):
+                    worker_writes=False, parallel=None):
     """Compute the chunks ``todo`` ((group, chunk) pairs) in this process, or as Dask tasks on
     ``client``, and write each one into ``out`` as it comes (or check the workers' files)."""
     if client is None:
-        runner = ChunkRunner(obj, conditions, args, batch_kwargs, zone_rows)
+        runner = ChunkRunner(obj, conditions, args, batch_kwargs, zone_rows, parallel)
         results = runner.run_all(todo)
     else:
         from .cluster import run_chunks
         runner = None
         results = run_chunks(client, obj, conditions, args, batch_kwargs, todo, zone_rows=zone_rows,
                              out=os.path.abspath(out) if worker_writes else None)
+    sid = sweep_id(args)
     try:
-        _drive(out, results, n_tasks, len(todo), say, bar)
+        _drive(out, results, n_tasks, len(todo), say, bar, lambda g, k: check_chunk(out, args, sid, g, k))
     finally:
         results.close()   # stops the drawing ahead (or the Dask tasks) if the driver stopped early
         if runner is not None:
             runner.close()
 
 
-def _drive(out, results, n_tasks, n_todo, say, bar) -> None:
+def _drive(out, results, n_tasks, n_todo, say, bar, check) -> None:
     """Write each finished chunk atomically as it comes (any order), with its timing and progress;
-    a chunk that comes without its bytes was written by its worker and must be in ``out``."""
+    a chunk that comes without its bytes was written by its worker and must be whole in ``out``
+    (``check(g, k)``)."""
     pbar = None
     if bar and n_todo:
         from tqdm import tqdm
@@ -453,10 +476,10 @@ def _drive(out, results, n_tasks, n_todo, say, bar) -> None:
             path = os.path.join(out, chunk_name(g, k))
             if blob is not None:
                 atomic_write(path, blob)
-            elif not os.path.isfile(path):
-                raise SweepError(f"a worker wrote {chunk_name(g, k)} but it is not in {out}: with "
-                                 f"worker_writes, the folder must be storage the workers share with the "
-                                 f"driver, at the same path")
+            elif not chunk_arrived(check, out, g, k):
+                raise SweepError(f"a worker wrote {chunk_name(g, k)}, but {out} holds no complete file of "
+                                 f"that name: with worker_writes, the folder must be storage the workers "
+                                 f"share with the driver, at the same path")
             write_timing(out, f"{g:02d}-{k:06d}", timing)
             if pbar is not None:
                 pbar.update(1)
@@ -465,3 +488,4 @@ def _drive(out, results, n_tasks, n_todo, say, bar) -> None:
     finally:
         if pbar is not None:
             pbar.close()
+

@@ -5,10 +5,13 @@ lists of records one per line), so equal contents are equal bytes.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
+import time
+import uuid
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -61,12 +64,19 @@ def _fsync_dir(path: str) -> None:
 def atomic_write(path: str, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically: a temporary file in the same folder, fsync, os.replace."""
     folder = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    # a name of its own (exclusive create, the umask's permissions): two processes, workers on
+    # other hosts or in containers with the same pid, may write one chunk at once on a retry
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}-{uuid.uuid4().hex[:12]}")
+    try:
+        with open(tmp, "xb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
     _fsync_dir(folder)
 
 
@@ -141,6 +151,19 @@ def check_chunk(out: str, args: dict, sid: str, g: int, k: int) -> bool:
     except SweepError:
         return False
     return _chunk_problem(p, args, sid, g, k) is None
+
+
+def chunk_arrived(check, out: str, g: int, k: int, wait_s: float = 10.0) -> bool:
+    """``check(g, k)``, retried for ``wait_s`` seconds after a miss, the folder listed between
+    tries: a network file system's client may serve a name it saw missing from its cache until
+    it reads the folder again."""
+    deadline = time.monotonic() + wait_s
+    while not check(g, k):
+        if time.monotonic() > deadline:
+            return False
+        os.listdir(out)
+        time.sleep(0.2)
+    return True
 
 
 # ----------------------------------------------------------------------------- reading

@@ -148,6 +148,21 @@ def test_chunks_computed_at_once_give_the_same_bytes(reference):
         sweep.ChunkRunner(cup, _conditions(), args, {}, parallel=0)
 
 
+@pytest.mark.parametrize("parallel", [1, 2])
+def test_chunks_computed_before_a_failure_are_written(tmp_path, parallel):
+    """Four frictionless fingers are never force closure in 3-D, so that group's first draw
+    fails; the frictional group's chunks, computed before or beside it, are written first."""
+    conds = [sweep.Condition(icr.Frictional(mu=0.5, edges=6), icr.InsphereTWS(0.75), "primitive", "connected"),
+             sweep.Condition(icr.Frictionless(), icr.InsphereTWS(0.75), "primitive", "connected")]
+    out = tmp_path / "partial"
+    with pytest.raises(icr.ICRError, match="force-closure grasps"):
+        sweep.run_sweep(data.cup(), out, conditions=conds, count=4, seed=1, chunk_size=2, parallel=parallel)
+    assert sorted(p.name for p in out.glob("chunk-*.json")) == ["chunk-00-000000.json", "chunk-00-000001.json"]
+    assert not [p for p in out.iterdir() if ".tmp-" in p.name]
+    part = sweep.load_sweep(out, partial=True)
+    assert not part.complete and part[0].index.tolist() == [0, 1, 2, 3] and len(part[1].index) == 0
+
+
 @pytest.mark.slow   # three sweep processes
 def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     out = tmp_path / "killed"
