@@ -403,13 +403,7 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     if not isinstance(obj, GraspObject):
         raise SweepError(f"a sweep needs a GraspObject (icr.load_object), got {type(obj).__name__}")
     conditions = _conditions(obj, conditions, contact, tws, test, explore)
-    for k in ("hulls", "prepared"):
-        if k in batch_kwargs:
-            raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
-    if worker_writes and client is None:
-        raise SweepError("worker_writes=True needs client= (Dask workers that write the chunk files)")
-    if parallel is not None and client is not None:
-        raise SweepError("parallel= is for a sweep in one process; with client=, the workers run one chunk a task")
+    _check_modes(batch_kwargs, client, worker_writes, parallel)
     args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
     say = progress or (lambda line: None)
     out = os.fspath(out)
@@ -429,6 +423,17 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
                                   "seconds": time.perf_counter() - t_all,
                                   "workers": None if client is None else len(client.scheduler_info()["workers"])})
     return dict(summary, computed_chunks=done, skipped_chunks=len(tasks) - done)
+
+
+def _check_modes(batch_kwargs: dict, client, worker_writes: bool, parallel) -> None:
+    """SweepError for run_sweep keywords that contradict each other or the sweep."""
+    for k in ("hulls", "prepared"):
+        if k in batch_kwargs:
+            raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
+    if worker_writes and client is None:
+        raise SweepError("worker_writes=True needs client= (Dask workers that write the chunk files)")
+    if parallel is not None and client is not None:
+        raise SweepError("parallel= is for a sweep in one process; with client=, the workers run one chunk a task")
 
 
 def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype) -> dict:
