@@ -4,7 +4,8 @@ The same grid (the cup, mu 0.5 and 0.8 at L = 6, primitive and LP tests: 2 conta
 tests) runs as its own ``icr-jax sweep`` process per configuration, interleaved over the
 repeats, after one untimed one-process run that fills the persistent compilation cache:
 
-* ``one process``: no Dask (the chunks run one after another in the driver);
+* ``one process``: no Dask (the driver computes the chunks, two at once on two or more CPUs:
+  ``run_sweep``'s default ``parallel``);
 * ``workers 1``, ``workers 2``: ``--workers N``, a LocalCluster of N single-threaded worker
   processes started by the command (its start is in the process wall time, not in the sweep's).
 

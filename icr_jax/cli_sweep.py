@@ -38,6 +38,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="grasps per chunk file and per task (default: %(default)s)")
     g.add_argument("--batch-size", type=_number("int", 1), default=64, metavar="B", dest="batch_size",
                    help="grasps per kernel call inside a chunk (speed only; default: %(default)s)")
+    g.add_argument("--parallel", type=_number("int", 1), default=None, metavar="P",
+                   help="without Dask: chunks computed at once in this process (speed only; default 2 on "
+                        "two or more CPUs, else 1; 1 keeps each chunk's timing file its own)")
     g.add_argument("--host-devices", type=_number("int", 1), default=None, metavar="N", dest="host_devices",
                    help=f"split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process; speed only. "
                         "Default: the CPUs this process may use; 1 turns it off")
@@ -116,6 +119,9 @@ def _client(args):
         if args.worker_writes:
             raise CLIError("--worker-writes needs --workers or --scheduler")
         return None, None
+    if args.parallel is not None:
+        raise CLIError("--parallel is for a sweep in this process; with --workers or --scheduler each "
+                       "worker computes one chunk at a time")
     try:
         from .cluster import local_client, connect
     except ImportError as exc:
@@ -137,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
         s = run_sweep(obj, args.out, conditions=conds, count=args.count, n_fingers=args.fingers, seed=args.seed,
                       chunk_size=args.chunk_size, dtype="float64" if args.x64 else None, progress=say,
                       bar=mode == "bar" and not args.quiet, client=client, worker_writes=args.worker_writes,
-                      batch_size=args.batch_size)
+                      parallel=args.parallel, batch_size=args.batch_size)
     finally:
         if client is not None:
             client.close()

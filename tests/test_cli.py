@@ -99,11 +99,16 @@ def test_compute_model_path_needs_grasp(tmp_path, capsys):
     assert json.loads((tmp_path / "x.json").read_text())["conditions"]["model"] == "cup.obj"
 
 
-def test_sweep_worker_writes_needs_workers(tmp_path, capsys):
+def test_sweep_worker_writes_and_parallel_need_the_right_mode(tmp_path, capsys):
     rc, out, err = run_main(["sweep", "cup", "--count", "2", "--worker-writes", "--out", tmp_path / "s"], capsys)
     assert rc == 1
     assert "--worker-writes needs --workers or --scheduler" in one_line_error(err)
     assert not (tmp_path / "s").exists()   # refused before the folder is made
+    rc, out, err = run_main(["sweep", "cup", "--count", "2", "--parallel", "2", "--workers", "2", "--out",
+                             tmp_path / "s"], capsys)
+    assert rc == 1
+    assert "--parallel is for a sweep in this process" in one_line_error(err)
+    assert not (tmp_path / "s").exists()
 
 
 def test_render_from_json(tmp_path, capsys):
