@@ -53,9 +53,33 @@ def _component(seed, ok, indptr, indices):
     return m
 
 
+def _decided_component(seed, passes, S, indptr, indices):
+    """The plain BFS of ``_component``, deciding each vertex it reaches once (``passes(v)``):
+    (ok, region), ``ok`` the decisions of the seed, the region and its boundary, False beyond.
+    A BFS from the seed over ``ok``, or over ``ok`` with region vertices turned off, reads no
+    other vertex, so it gives what the pass mask of every vertex would."""
+    ok = np.zeros(S, bool)
+    ok[seed] = passes(seed)
+    seen, q = {seed}, deque([seed])
+    while q:
+        v = q.popleft()
+        for w in indices[indptr[v]:indptr[v + 1]]:
+            w = int(w)
+            if w not in seen:
+                seen.add(w)
+                ok[w] = passes(w)
+                if ok[w]:
+                    q.append(w)
+    region = np.zeros(S, bool)
+    region[[v for v in seen if v == seed or ok[v]]] = True
+    return ok, region
+
+
 @pytest.fixture(scope="module")
 def exact(cup):
-    """(prep, W64, per finger: (pass mask of every vertex, exact region)) for two cup grasps."""
+    """(prep, W64, per finger: (pass mask of the region and its boundary, exact region)) for two
+    cup grasps.  Every vertex is decided by the float64 host test alone (decide_host), the
+    region is the seed's component of those decisions by a plain BFS."""
     W64 = wrench_table(cup, CONTACT)
     out = []
     for g in icr.random_grasps(cup, CONTACT, 4, 2, seed=5):
@@ -63,9 +87,11 @@ def exact(cup):
         fingers = []
         for n in range(4):
             A, e = prep.zones.finger(n)
-            ok = np.array([decide_host("primitive", A, e, W64[s], int(prep.zones.count[n]))[0]
-                           for s in range(cup.num_points)])
-            fingers.append((ok, _component(int(g[n]), ok, cup.indptr, cup.indices)))
+            count = int(prep.zones.count[n])
+            ok, region = _decided_component(int(g[n]), lambda s: decide_host("primitive", A, e, W64[s], count)[0],
+                                            cup.num_points, cup.indptr, cup.indices)
+            np.testing.assert_array_equal(region, _component(int(g[n]), ok, cup.indptr, cup.indices))
+            fingers.append((ok, region))
         out.append((prep, W64, fingers))
     return out
 
