@@ -9,7 +9,9 @@ kernel (seconds), so the meshes come from three fixed topologies (an icosphere, 
 capsule from trimesh.creation, subdivided; perturbing, scaling and moving them keeps the vertex
 count), the contact models all have M = 5 columns (Frictional with 4 edges + centre, SoftFinger
 with 3 edges and no centre; Frictionless never reaches the kernel with 4 fingers), and batch
-mode runs with the single-grasp layout (batch_size=1, lanes=N) so it reuses the same kernels.
+mode runs with the single-grasp layout (batch_size=1, lanes=N) so it reuses the same kernels;
+every call pads the zones to ROWS facets (min_zone_rows, which changes no region), so that a
+topology and test compile one kernel rather than one per capacity bucket.
 """
 from __future__ import annotations
 
@@ -41,6 +43,9 @@ BASES = {
     "box": _subdivide(trimesh.creation.box(extents=(1.0, 0.6, 0.3)), 2),       # 98 vertices
     "capsule": _subdivide(trimesh.creation.capsule(height=1.0, radius=0.4, count=[8, 8])),  # 258
 }
+
+
+ROWS = 192   # the most zone rows these meshes' grasps need (a grasp that needs more gets its own bucket)
 
 
 def _rotation(rng):
@@ -195,7 +200,7 @@ def test_fuzz_compute(mesh, contact, tws, test, grasp_kind, data):
         return
     grasp = pick_grasp(data.draw, obj, contact, grasp_kind)
     try:
-        res = icr.compute_icr(obj, grasp, contact=contact, tws=tws, test=test)
+        res = icr.compute_icr(obj, grasp, contact=contact, tws=tws, test=test, min_zone_rows=ROWS)
     except icr.ICRError as exc:
         event(f"compute: {type(exc).__name__}")
         assert str(exc), "an ICRError must say what is wrong"
@@ -205,7 +210,8 @@ def test_fuzz_compute(mesh, contact, tws, test, grasp_kind, data):
             assert "insphere radius" in str(exc) and exc.insphere_radius <= 1e-10
         if isinstance(exc, icr.TWSNotContainedError):
             assert f"facet {exc.worst_facet}" in str(exc) and exc.violation > 0
-        res = icr.compute_icr(obj, grasp, contact=contact, tws=tws, test=test, throw=False) \
+        res = icr.compute_icr(obj, grasp, contact=contact, tws=tws, test=test, throw=False,
+                              min_zone_rows=ROWS) \
             if not isinstance(exc, (icr.InvalidGraspError, icr.InvalidTaskError)) else None
         if res is not None:
             assert res.status != Status.OK and res.num_points == 0 and res.message
@@ -214,11 +220,11 @@ def test_fuzz_compute(mesh, contact, tws, test, grasp_kind, data):
     event(f"compute: ok ({test})")
     check_result(obj, np.asarray(grasp), res)
     if test == "lp":   # a vertex that passes the primitive test passes the LP test
-        prim = icr.compute_icr(obj, grasp, contact=contact, tws=tws, test="primitive")
+        prim = icr.compute_icr(obj, grasp, contact=contact, tws=tws, test="primitive", min_zone_rows=ROWS)
         assert (prim.masks <= res.masks).all(), desc
     # batch mode agrees, and a bad row beside a good one is only a status
     b = icr.compute_icr_batch(obj, [list(grasp), [obj.num_points] * len(grasp)], contact=contact, tws=tws,
-                              test=test, batch_size=1, lanes=len(grasp))
+                              test=test, batch_size=1, lanes=len(grasp), min_zone_rows=ROWS)
     assert b.status.tolist() == [Status.OK, Status.INVALID_GRASP]
     np.testing.assert_array_equal(b.masks[0], res.masks)
 
@@ -235,7 +241,8 @@ def test_fuzz_batch_of_random_rows(mesh, contact, n_rows, seed):
     rng = np.random.default_rng(seed)
     rows = [rng.choice(obj.num_points, 4, replace=False) for _ in range(n_rows)]
     rows.append([0, 1, 2, obj.num_points])          # out of range
-    b = icr.compute_icr_batch(obj, rows, contact=contact, tws=icr.SphereTWS(1e-3), batch_size=1, lanes=4)
+    b = icr.compute_icr_batch(obj, rows, contact=contact, tws=icr.SphereTWS(1e-3), batch_size=1, lanes=4,
+                              min_zone_rows=ROWS)
     assert len(b.status) == n_rows + 1 and b.status[-1] == Status.INVALID_GRASP
     for i, st_ in enumerate(b.status):
         if st_ == Status.OK:
