@@ -3,7 +3,9 @@
 Every status-ok entry of the three icrcpp_*.json files is recomputed (compared as sets);
 every tws_not_contained entry must come back with status TWS_NOT_CONTAINED (throw=False)
 or raise TWSNotContainedError.  One test function per file loops over its entries, so the
-JIT compiles once per distinct shape rather than once per test.
+JIT compiles once per distinct shape rather than once per test; the entries' zones are padded
+to ROWS facets (min_zone_rows, which changes no region), so that the file's contact models with
+the same column count share one compiled kernel rather than one per capacity bucket.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from conftest import (as_sets, icr_contact, icr_obj, icr_tws, icrcpp_contact, ic
 # DESIGN.md: the Fish example of icrcpp's examples/src/example.cpp
 FISH_GRASP = [1929, 910, 642, 1554]
 FISH_SIZES = {"primitive": [15, 20, 2, 7], "lp": [22, 54, 4, 17]}
+ROWS = 512   # the most zone rows the icrcpp_*.json grasps need
 
 
 @pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
@@ -53,7 +56,7 @@ def test_icrcpp_reference_file(shared, model):
             n_ok += 1
             try:
                 res = icr.compute_icr(obj, e["centerpoints"], contact=contact, tws=tws,
-                                      test="primitive", explore="connected")
+                                      test="primitive", explore="connected", min_zone_rows=ROWS)
             except icr.ICRError as exc:
                 bad.append(f"{tag}: raised {type(exc).__name__}: {exc}")
                 continue
@@ -65,7 +68,8 @@ def test_icrcpp_reference_file(shared, model):
                 bad.append(f"{tag}: {diff}")
         elif e["status"] == "tws_not_contained":
             n_tws += 1
-            res = icr.compute_icr(obj, e["centerpoints"], contact=contact, tws=tws, throw=False)
+            res = icr.compute_icr(obj, e["centerpoints"], contact=contact, tws=tws, throw=False,
+                                  min_zone_rows=ROWS)
             if res.status != icr.Status.TWS_NOT_CONTAINED:
                 bad.append(f"{tag}: status {res.status.label}, expected tws_not_contained")
             elif any(len(r) for r in res.regions):
