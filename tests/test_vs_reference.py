@@ -58,11 +58,17 @@ def _tws_for(kind: str, model, center, contact_desc, grasp, seed):
     return ("discrete", tuple(tuple(float(x) for x in t) for t in T))
 
 
+# one zone capacity for every grasp here (compute_icr's single-grasp calls, rows padded to 384,
+# the most these grasps need): the grasps of a model and contact share one compiled kernel per
+# test instead of one per capacity bucket (a Method changes no region)
+METHOD = icr.Method(batch_size=1, min_zone_rows=384)
+
+
 def _compare(model, center, contact_desc, grasp, tws_desc, test, explore):
     o_ref, o_icr = ref_obj(model, center), icr_obj(model, center)
     want = ref.compute(o_ref, grasp, ref_contact(contact_desc), ref_tws(tws_desc), test=test, explore=explore)
     got = icr.compute_icr(o_icr, list(grasp), contact=icr_contact(contact_desc), tws=icr_tws(tws_desc),
-                          test=test, explore=explore, throw=False)
+                          test=test, explore=explore, throw=False, method=METHOD)
     tws_label = tws_desc[0] if tws_desc[0] != "discrete" else f"discrete({len(tws_desc[1])})"
     tag = (f"{model} center={center} contact={contact_desc} tws={tws_label} "
            f"{tws_desc[1] if tws_desc[0] != 'discrete' else ''} test={test} explore={explore} grasp={list(grasp)}")
