@@ -315,11 +315,11 @@ def test_same_inputs_same_bytes(tmp_path):
     assert json.dumps(r1, sort_keys=True) == json.dumps(r2, sort_keys=True)
 
 
-# every (model, test, dtype) is a kernel compile of seconds: the cup gets both tests, the other
-# two models one each (tests/test_properties.py compares the dtypes more widely)
+# every (model, test, dtype) is a kernel compile of seconds: the cup gets both tests, the sphere
+# the primitive one; tests/test_properties.py compares the dtypes more widely, the Fish's LP
+# test among them (test_device_float64_matches_float32: the same model, test and 7 columns)
 @pytest.mark.slow
-@pytest.mark.parametrize("model, test", [("cup", "primitive"), ("cup", "lp"), ("Fish_5k", "lp"),
-                                         ("sphere", "primitive")])
+@pytest.mark.parametrize("model, test", [("cup", "primitive"), ("cup", "lp"), ("sphere", "primitive")])
 def test_float32_and_float64_give_the_same_regions(model, test, shared):
     """dtype=None decides in float32 (near-zero values re-decided in float64 on the host);
     dtype="float64" runs the device in float64: the regions must be identical."""
