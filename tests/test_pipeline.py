@@ -269,8 +269,9 @@ def test_engine_cache_is_bounded_and_keyed_by_method():
     a = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache)
     e1 = cache.get(obj, c)
     assert len(cache) == 1 and cache.get(obj, c, icr.Method()) is e1
-    b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=2)
-    icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=3)
+    # two more Methods of one kernel shape between them (host threads change no shape)
+    b = icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=4)
+    icr.compute_icr_batch(obj, g, contact=c, tws=TWS, engines=cache, batch_size=4, threads=1)
     assert len(cache) == 2 and cache.get(obj, c) is not e1          # the first was evicted
     assert cache.get(obj, c).buffers is cache.buffers                # one buffer budget for all
     np.testing.assert_array_equal(a.masks, b.masks)
