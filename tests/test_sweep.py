@@ -168,15 +168,35 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     assert _result_files(out) == _result_files(reference)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("extra, field", [(["--seed", "4"], "seed"), (["--mu", "0.6"], "mu"),
-                                          (["--chunk-size", "3"], "chunk_size"), (["--test", "lp"], "test")])
-def test_other_arguments_are_refused(reference, extra, field):
+@pytest.mark.slow   # a sweep process
+def test_other_arguments_are_refused(reference):
+    """The CLI refuses a folder of other arguments (exit status 1, naming the difference); the
+    refusal itself, for the other arguments, is run_sweep's (next test)."""
     before = {p.name: p.read_bytes() for p in reference.iterdir()}
     # a repeated option: argparse keeps the last value
-    r = subprocess.run(_cli(reference, *extra), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
+    r = subprocess.run(_cli(reference, "--seed", "4"), cwd=REPO, env=_env(), capture_output=True, text=True,
+                       timeout=600)
     assert r.returncode == 1
-    assert "other arguments" in r.stderr and field in r.stderr, r.stderr
+    assert "other arguments" in r.stderr and "seed: 3 there, 4 now" in r.stderr, r.stderr
+    assert {p.name: p.read_bytes() for p in reference.iterdir()} == before
+
+
+@pytest.mark.parametrize("change, fields", [(dict(mu=(0.5, 0.6)), ["conditions", "details"]),
+                                            (dict(chunk_size=3), ["chunk_size"]),
+                                            (dict(test=["lp"]), ["conditions", "details", "groups"])])
+def test_other_arguments_are_refused_by_run_sweep(reference, change, fields):
+    """The CLI sweep's folder, resumed in process with one argument changed (the run_sweep call
+    the CLI makes for ARGS, else): refused, naming that argument's differences alone, the folder
+    left alone.  (Four CLI processes ran these before; the CLI's own refusal is checked above.)"""
+    change = dict(change)
+    mus, tests = change.pop("mu", (0.5, 0.8)), change.pop("test", ["primitive", "lp"])
+    conditions = sweep.grid([icr.Frictional(mu=m, edges=6) for m in mus], [icr.InsphereTWS(0.75)], tests)
+    kw = dict(dict(conditions=conditions, count=6, seed=3, chunk_size=2), **change)
+    before = {p.name: p.read_bytes() for p in reference.iterdir()}
+    with pytest.raises(SweepError, match="other arguments") as exc:
+        sweep.run_sweep(data.cup(), reference, **kw)
+    named = [d.split(":")[0] for d in str(exc.value).split("Differences: ")[1].split("; ")]
+    assert named == fields, str(exc.value)[:2000]
     assert {p.name: p.read_bytes() for p in reference.iterdir()} == before
 
 
