@@ -202,15 +202,35 @@ def test_killed_sweep_resumes_to_identical_files(reference, tmp_path):
     assert _result_files(out) == _result_files(reference)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("extra, field", [(["--seed", "4"], "seed"), (["--mu", "0.6"], "mu"),
-                                          (["--chunk-size", "3"], "chunk_size"), (["--test", "lp"], "test")])
-def test_other_arguments_are_refused(reference, extra, field):
+@pytest.mark.slow   # a sweep process
+def test_other_arguments_are_refused(reference):
+    """The CLI refuses a folder of other arguments (exit status 1, naming the difference); the
+    refusal itself, for the other arguments, is run_sweep's (next test)."""
     before = {p.name: p.read_bytes() for p in reference.iterdir()}
     # a repeated option: argparse keeps the last value
-    r = subprocess.run(_cli(reference, *extra), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
+    r = subprocess.run(_cli(reference, "--seed", "4"), cwd=REPO, env=_env(), capture_output=True, text=True,
+                       timeout=600)
     assert r.returncode == 1
-    assert "other arguments" in r.stderr and field in r.stderr, r.stderr
+    assert "other arguments" in r.stderr and "seed: 3 there, 4 now" in r.stderr, r.stderr
+    assert {p.name: p.read_bytes() for p in reference.iterdir()} == before
+
+
+@pytest.mark.parametrize("change, fields", [(dict(mu=(0.5, 0.6)), ["conditions", "details"]),
+                                            (dict(chunk_size=3), ["chunk_size"]),
+                                            (dict(test=["lp"]), ["conditions", "details", "groups"])])
+def test_other_arguments_are_refused_by_run_sweep(reference, change, fields):
+    """The CLI sweep's folder, resumed in process with one argument changed (the run_sweep call
+    the CLI makes for ARGS, else): refused, naming that argument's differences alone, the folder
+    left alone.  (Four CLI processes ran these before; the CLI's own refusal is checked above.)"""
+    change = dict(change)
+    mus, tests = change.pop("mu", (0.5, 0.8)), change.pop("test", ["primitive", "lp"])
+    conditions = sweep.grid([icr.Frictional(mu=m, edges=6) for m in mus], [icr.InsphereTWS(0.75)], tests)
+    kw = dict(dict(conditions=conditions, count=6, seed=3, chunk_size=2), **change)
+    before = {p.name: p.read_bytes() for p in reference.iterdir()}
+    with pytest.raises(SweepError, match="other arguments") as exc:
+        sweep.run_sweep(data.cup(), reference, **kw)
+    named = [d.split(":")[0] for d in str(exc.value).split("Differences: ")[1].split("; ")]
+    assert named == fields, str(exc.value)[:2000]
     assert {p.name: p.read_bytes() for p in reference.iterdir()} == before
 
 
@@ -349,11 +369,11 @@ def test_same_inputs_same_bytes(tmp_path):
     assert json.dumps(r1, sort_keys=True) == json.dumps(r2, sort_keys=True)
 
 
-# every (model, test, dtype) is a kernel compile of seconds: the cup gets both tests, the other
-# two models one each (tests/test_properties.py compares the dtypes more widely)
+# every (model, test, dtype) is a kernel compile of seconds: the cup gets both tests, the sphere
+# the primitive one; tests/test_properties.py compares the dtypes more widely, the Fish's LP
+# test among them (test_device_float64_matches_float32: the same model, test and 7 columns)
 @pytest.mark.slow
-@pytest.mark.parametrize("model, test", [("cup", "primitive"), ("cup", "lp"), ("Fish_5k", "lp"),
-                                         ("sphere", "primitive")])
+@pytest.mark.parametrize("model, test", [("cup", "primitive"), ("cup", "lp"), ("sphere", "primitive")])
 def test_float32_and_float64_give_the_same_regions(model, test, shared):
     """dtype=None decides in float32 (near-zero values re-decided in float64 on the host);
     dtype="float64" runs the device in float64: the regions must be identical."""
