@@ -29,7 +29,7 @@ from .contact import ContactModel
 from .errors import CapacityError, InvalidOptionError
 from .icr import (check_grasp, check_options, conditions, default_contact, default_tws, device_tables,
                   float_dtype, raise_for)
-from .method import Method
+from .method import DEFAULT_BATCH_SIZE, Method
 from .preparation import check_grasps, check_object, check_prepared, host_threads, prepare_stream
 from .result import BatchResult, ICRResult, Status
 from .runner import Runner, ShapeRegistry
@@ -268,7 +268,7 @@ class Engine:
         """Grasps per kernel call: the Method's, bounded so that a call's (grasps x fingers x
         vertices) masks and overrides stay under 2^26 entries (and NATIVE_BATCH for that kernel)."""
         N, S = runner.N, runner.S
-        bs = max(1, min(self.method.batch_size, (1 << 26) // (N * (S + 1))))
+        bs = max(1, min(self.method.batch_size or DEFAULT_BATCH_SIZE, (1 << 26) // (N * (S + 1))))
         return min(bs, NATIVE_BATCH) if runner.kernel_name == "native" else bs
 
     def _drive(self, runner, stream, device, B: int, throw: bool, t0: float):

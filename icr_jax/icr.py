@@ -7,6 +7,7 @@ decision band, and the host float64 certification of what the device left undeci
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import NamedTuple, Optional
@@ -360,6 +361,8 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
 
     if not isinstance(obj, GraspObject):
         raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
-    method = Method.of(Method(batch_size=1) if method is None else method, **knobs)
+    method = Method.of(method, **knobs)
+    if method.batch_size is None:   # one grasp: one-grasp kernels, unless the caller chose a batch size
+        method = dataclasses.replace(method, batch_size=1)
     engine = (default_engines if engines is None else engines).get(obj, contact, method)
     return engine.icr(grasp, tws, test, explore, throw, dtype)

@@ -19,6 +19,10 @@ STRATEGIES = ("auto", "frontier", "dense")
 KERNELS = ("auto", "lanes", "native")
 
 
+# grasps per kernel call where the Method leaves it open (compute_icr uses 1)
+DEFAULT_BATCH_SIZE = 64
+
+
 def _positive(name: str, v, allow_none: bool = False) -> None:
     if v is None and allow_none:
         return
@@ -46,7 +50,8 @@ class Method:
         ("native" where it can run, else "lanes").
       lanes: finger problems grown side by side in the lane kernel.
       chunk: vertices per finger tested per growth step of the lane kernel.
-      batch_size: grasps per kernel call (the last call is padded).  Lowered so that a call's
+      batch_size: grasps per kernel call (the last call is padded); default ``DEFAULT_BATCH_SIZE``
+        (64), and 1 in ``compute_icr`` (one grasp, one-grasp kernels).  Lowered so that a call's
         (grasps x fingers x vertices) masks stay under 2^26 entries, and to 32 for the native
         kernel, whose calls start as soon as that many grasps are prepared.
       threads: host threads for Qhull (default: the CPUs available, at most 8).
@@ -65,7 +70,7 @@ class Method:
     kernel: str = "auto"
     lanes: int = 16
     chunk: int = 8
-    batch_size: int = 64
+    batch_size: Optional[int] = None
     threads: Optional[int] = None
     devices: Optional[int] = None
     min_zone_rows: Optional[int] = None
@@ -77,9 +82,9 @@ class Method:
             raise InvalidOptionError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
         if self.kernel not in KERNELS:
             raise InvalidOptionError(f"kernel must be one of {KERNELS}, got {self.kernel!r}")
-        for name in ("lanes", "chunk", "batch_size"):
+        for name in ("lanes", "chunk"):
             _positive(name, getattr(self, name))
-        for name in ("threads", "devices", "min_zone_rows", "queue_capacity", "max_queue_capacity"):
+        for name in ("batch_size", "threads", "devices", "min_zone_rows", "queue_capacity", "max_queue_capacity"):
             _positive(name, getattr(self, name), allow_none=True)
 
     @classmethod

@@ -16,6 +16,8 @@
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -257,6 +259,20 @@ def test_engine_hands_its_buffers_on_and_keeps_its_pools():
     small.give("a", np.zeros(600, np.uint8))
     small.give("b", np.zeros(600, np.uint8))
     assert small.take("b") is None and small.take("a") is not None and small.take("a") is None
+
+
+def test_compute_icr_runs_one_grasp_calls_with_a_method_of_the_callers():
+    """A Method that leaves batch_size open gives compute_icr one-grasp kernel calls (not 64-grasp
+    ones padded with 63 empty grasps); one that sets it is obeyed."""
+    cup = icr.data.cup()
+    cache = icr.EngineCache()
+    assert icr.Method().batch_size is None
+    for method, want in ((icr.Method(min_zone_rows=256), 1), (icr.Method(min_zone_rows=256, batch_size=2), 2)):
+        r = icr.compute_icr(cup, icr.data.CUP_GRASP, method=method, engines=cache)
+        assert r.status == icr.Status.OK
+        eng = cache.get(cup, None, dataclasses.replace(method, batch_size=want))
+        assert eng.last_calls and {c.batch_size for c in eng.last_calls} == {want}
+        assert len(cache) == (1 if want == 1 else 2)   # the engine that ran is the one looked up
 
 
 def test_engine_cache_is_bounded_and_keyed_by_method():
