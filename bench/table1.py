@@ -263,8 +263,8 @@ def _md_variant(name, var):
              f"Wall time of the variant: {var.get('wall_s', var.get('wall_s_so_far', math.nan)):.1f} s "
              + (f"(the issue's target, under {TARGET_S:.0f} s: {target_verdict(var)}) "
                 if target_verdict(var) else "")
-             + f"(grasp drawing {var['grasp_generation_s']:.1f} s, kernel compiles "
-             f"{var['warmup_compile_s']:.1f} s, the rest {var.get('cells_s', math.nan) - var['warmup_compile_s']:.1f} s)"
+             + f"(summed over the chunks, which overlap: grasp drawing {var['grasp_generation_s']:.1f} s, in a "
+             f"thread beside the regions, and kernel compiles {var['warmup_compile_s']:.1f} s)"
              f"{'' if 'wall_s' in var else ' (unfinished)'}. "
              + f"Mean |relative difference| of the mean ICR points vs the paper over {n} cell-tests: {s:.3f}.",
              "",
