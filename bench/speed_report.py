@@ -8,6 +8,7 @@ import json
 import os
 import sys
 
+
 def fmt_ms(x):
     return "     n/a" if x != x else f"{x * 1e3:8.2f}"
 

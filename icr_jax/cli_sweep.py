@@ -20,6 +20,18 @@ from .cli import (HOST_DEVICE_FLAG, CLIError, _number, _out, add_model_arguments
 __all__ = []
 
 
+def _dask_arguments(p: argparse.ArgumentParser) -> None:
+    d = p.add_argument_group("Dask (pip install 'icr-jax[cluster]')")
+    x = d.add_mutually_exclusive_group()
+    x.add_argument("--workers", type=_number("int", 1), default=None, metavar="N",
+                   help="run the chunks on a dask LocalCluster of N single-threaded worker processes")
+    x.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the chunks on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
+    d.add_argument("--worker-writes", action="store_true", dest="worker_writes",
+                   help="the workers write the chunk files into --out themselves (it must be storage "
+                        "they share with this process, at the same path)")
+
+
 def _configure(p: argparse.ArgumentParser) -> None:
     add_model_arguments(p)
     g = p.add_argument_group("sweep")
@@ -47,15 +59,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
     g.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
                    help="a progress bar on stderr, a line per chunk, or nothing (default: bar on a "
                         "terminal, else lines)")
-    d = p.add_argument_group("Dask (pip install 'icr-jax[cluster]')")
-    x = d.add_mutually_exclusive_group()
-    x.add_argument("--workers", type=_number("int", 1), default=None, metavar="N",
-                   help="run the chunks on a dask LocalCluster of N single-threaded worker processes")
-    x.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the chunks on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
-    d.add_argument("--worker-writes", action="store_true", dest="worker_writes",
-                   help="the workers write the chunk files into --out themselves (it must be storage "
-                        "they share with this process, at the same path)")
+    _dask_arguments(p)
     c = p.add_argument_group("conditions (each option with several values spans the grid)")
     c.add_argument("--contact", nargs="+", choices=("frictional", "frictionless", "soft"), default=["frictional"],
                    help="contact models (default: frictional)")

@@ -493,4 +493,3 @@ def _drive(out, results, n_tasks, n_todo, say, bar, check) -> None:
     finally:
         if pbar is not None:
             pbar.close()
-

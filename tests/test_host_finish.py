@@ -3,8 +3,8 @@
 After a pessimistic frontier run, the undecided vertices are decided on the host and the
 growth goes on from those that pass, on the host, instead of a device rerun.  Checked here:
 
-* against the exact region computed independently of the growth code (every vertex decided by
-  the float64 host test, then the seed's connected component by a plain BFS), from pessimistic
+* against the exact region computed independently of the growth code (a plain BFS from the
+  seed, each vertex it reaches decided by the float64 host test alone), from pessimistic
   states cut at the vertex whose loss cuts off the most of the region;
 * the ``limit``: more host tests than allowed hands the problem back (None, with the decisions
   made so far, which the device rerun then uses as overrides);
@@ -78,8 +78,9 @@ def _decided_component(seed, passes, S, indptr, indices):
 @pytest.fixture(scope="module")
 def exact(cup):
     """(prep, W64, per finger: (pass mask of the region and its boundary, exact region)) for two
-    cup grasps.  Every vertex is decided by the float64 host test alone (decide_host), the
-    region is the seed's component of those decisions by a plain BFS."""
+    cup grasps.  A plain BFS from the seed decides each vertex it reaches (the region and its
+    boundary) by the float64 host test alone (decide_host); the region is what it reaches
+    through passing vertices (checked against ``_component`` over the same decisions)."""
     W64 = wrench_table(cup, CONTACT)
     out = []
     for g in icr.random_grasps(cup, CONTACT, 4, 2, seed=5):

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 import pytest
@@ -259,6 +260,24 @@ def test_engine_hands_its_buffers_on_and_keeps_its_pools():
     small.give("a", np.zeros(600, np.uint8))
     small.give("b", np.zeros(600, np.uint8))
     assert small.take("b") is None and small.take("a") is not None and small.take("a") is None
+
+
+def test_engine_cache_gives_threads_asking_at_once_one_engine():
+    cup = icr.data.cup()
+    cache = icr.EngineCache()
+    start = threading.Barrier(4)
+    got = []
+
+    def ask():
+        start.wait()
+        got.append(cache.get(cup, icr.Frictional(mu=0.3, edges=5)))
+
+    threads = [threading.Thread(target=ask) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 4 and len({id(e) for e in got}) == 1 and len(cache) == 1
 
 
 def test_compute_icr_runs_one_grasp_calls_with_a_method_of_the_callers():

@@ -130,12 +130,12 @@ def test_chunk_grasps_depend_only_on_seed_contact_and_chunk(reference, tmp_path)
 
 
 def test_chunks_computed_at_once_give_the_same_bytes(reference):
-    """run_all computing one chunk at a time and three at once (more than the two it uses by
-    default, and more than a group's chunks) writes the bytes of the reference CLI sweep."""
+    """run_all computing one chunk at a time and four at once (more than the two it uses by
+    default, and more than a group's three chunks) writes the bytes of the reference CLI sweep."""
     cup = data.cup()
     args = sweep.sweep_arguments(cup, _conditions(), count=6, n_fingers=4, seed=3, chunk_size=2, dtype="float32")
     want = {n: (reference / n).read_bytes() for n in CHUNKS}
-    for parallel in (1, 3):
+    for parallel in (1, 4):
         runner = sweep.ChunkRunner(cup, _conditions(), args, {}, zone_rows="chunk", parallel=parallel)
         assert runner.parallel == parallel
         try:
@@ -146,6 +146,17 @@ def test_chunks_computed_at_once_give_the_same_bytes(reference):
         assert got == want, parallel
     with pytest.raises(icr.SweepError, match="parallel"):
         sweep.ChunkRunner(cup, _conditions(), args, {}, parallel=0)
+
+
+def test_chunk_arrived_waits_for_a_late_file_then_gives_up(tmp_path):
+    """The driver's check of a file a worker wrote: retried (the folder listed between tries)
+    until it passes, False once the wait is over."""
+    from icr_jax.sweep_files import chunk_arrived
+    late = iter([False, False, True])
+    assert chunk_arrived(lambda g, k: next(late), str(tmp_path), 0, 0, wait_s=5.0)
+    tries = []
+    assert not chunk_arrived(lambda g, k: tries.append((g, k)) or False, str(tmp_path), 1, 2, wait_s=0.3)
+    assert len(tries) >= 2 and set(tries) == {(1, 2)}
 
 
 @pytest.mark.parametrize("parallel", [1, 2])
@@ -221,7 +232,7 @@ def test_other_arguments_are_refused(reference):
 def test_other_arguments_are_refused_by_run_sweep(reference, change, fields):
     """The CLI sweep's folder, resumed in process with one argument changed (the run_sweep call
     the CLI makes for ARGS, else): refused, naming that argument's differences alone, the folder
-    left alone.  (Four CLI processes ran these before; the CLI's own refusal is checked above.)"""
+    left alone (the CLI's own refusal is checked above)."""
     change = dict(change)
     mus, tests = change.pop("mu", (0.5, 0.8)), change.pop("test", ["primitive", "lp"])
     conditions = sweep.grid([icr.Frictional(mu=m, edges=6) for m in mus], [icr.InsphereTWS(0.75)], tests)
