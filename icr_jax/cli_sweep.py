@@ -16,6 +16,7 @@ import sys
 
 from .cli import (HOST_DEVICE_FLAG, CLIError, _number, _out, add_model_arguments, enable_x64_if, load_model,
                   register_command, split_host_cpu)
+from .method import DEFAULT_BATCH_SIZE
 
 __all__ = []
 
@@ -48,7 +49,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                         "contact model, k) (default: %(default)s)")
     g.add_argument("--chunk-size", type=_number("int", 1), default=64, metavar="K", dest="chunk_size",
                    help="grasps per chunk file and per task (default: %(default)s)")
-    g.add_argument("--batch-size", type=_number("int", 1), default=64, metavar="B", dest="batch_size",
+    g.add_argument("--batch-size", type=_number("int", 1), default=DEFAULT_BATCH_SIZE, metavar="B",
+                   dest="batch_size",
                    help="grasps per kernel call inside a chunk (speed only; default: %(default)s)")
     g.add_argument("--parallel", type=_number("int", 1), default=None, metavar="P",
                    help="without Dask: chunks computed at once in this process (speed only; default 2 on "

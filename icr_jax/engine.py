@@ -19,7 +19,7 @@ import threading
 import time
 import weakref
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from typing import Optional
 
 import jax
@@ -339,12 +339,13 @@ class EngineCache:
     def get(self, obj, contact: Optional[ContactModel] = None, method: Optional[Method] = None) -> Engine:
         contact = default_contact() if contact is None else contact
         method = Method.of(method)
-        eng = self._find(obj, contact, method)
+        with self._lock:
+            eng = self._find(obj, contact, method)
         if eng is not None:
             return eng
         new = Engine(obj, contact, method, self.buffers)   # outside the lock: it computes tables
         with self._lock:
-            eng = self._find(obj, contact, method, locked=True)   # another thread's, made meanwhile
+            eng = self._find(obj, contact, method)   # another thread's, made meanwhile
             if eng is None:
                 eng = new
                 self._entries.append((weakref.ref(obj), contact, method, eng))
@@ -354,13 +355,13 @@ class EngineCache:
             e.close()
         return eng
 
-    def _find(self, obj, contact, method, locked: bool = False) -> Optional[Engine]:
-        """The cached engine of (obj, contact, method), made the most recent; or None."""
-        with nullcontext() if locked else self._lock:
-            for i, (ref, c, m, eng) in enumerate(self._entries):
-                if ref() is obj and c == contact and m == method:
-                    self._entries.append(self._entries.pop(i))
-                    return eng
+    def _find(self, obj, contact, method) -> Optional[Engine]:
+        """The cached engine of (obj, contact, method), made the most recent; or None.  The
+        caller holds the lock."""
+        for i, (ref, c, m, eng) in enumerate(self._entries):
+            if ref() is obj and c == contact and m == method:
+                self._entries.append(self._entries.pop(i))
+                return eng
         return None
 
     def __len__(self) -> int:

@@ -304,10 +304,10 @@ def _finished(running: dict, return_when, raise_first: bool = True):
 
     done, _ = wait(list(running), return_when=return_when or ALL_COMPLETED)
     error = None
-    for f in sorted(done, key=running.get):
+    for f in sorted(done, key=running.get):   # none is cancelled: run_all cancels only on its way out
         gk = running.pop(f)
-        if f.cancelled() or f.exception() is not None:
-            error = error or (f.exception() if not f.cancelled() else None)
+        if f.exception() is not None:
+            error = error or f.exception()
             continue
         yield gk + f.result()
     if raise_first and error is not None:
