@@ -12,6 +12,8 @@
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import signal
@@ -24,7 +26,7 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import data, sweep
+from icr_jax import cli, data, sweep
 from icr_jax.errors import SweepError
 
 # the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
@@ -61,10 +63,15 @@ def _conditions():
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """An uninterrupted CLI sweep (2 contact models x 2 tests, 3 chunks each)."""
+    """An uninterrupted CLI sweep (2 contact models x 2 tests, 3 chunks each), run in this
+    process (``cli.main``), so that the tests below reuse its compiled kernels; the sweeps in
+    subprocesses (killed; one host device per CPU, or 3) must give its files byte for byte."""
     out = tmp_path_factory.mktemp("sweep") / "ref"
-    r = subprocess.run(_cli(out, "-q"), cwd=REPO, env=_env(), capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        # one host device: asking for more here would change this whole test process
+        rc = cli.main(["sweep", *ARGS, "--host-devices", "1", "--out", str(out), "-q"])
+    assert rc == 0, err.getvalue()
     return out
 
 
@@ -333,7 +340,7 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
 @pytest.mark.slow   # two sweep processes
 def test_host_devices_change_speed_not_files(reference, tmp_path):
     # three XLA CPU devices (whatever the machine's CPUs: XLA makes them anyway) against the
-    # reference run with the default (one per CPU here): the same result files byte for byte
+    # reference run on one: the same result files byte for byte
     out = tmp_path / "three"
     r = subprocess.run(_cli(out, "--host-devices", "3", "-q"), cwd=REPO, env=_env(), capture_output=True,
                        text=True, timeout=600)
