@@ -271,15 +271,26 @@ def test_roa_suarez_collapses_on_ellipse():
     # mu = 0.1: Roa-Suarez is non-trivial (and here as large as ours)
     assert np.all(sizes(0.1, "roa") > 1)
     assert np.array_equal(sizes(0.1, "roa"), sizes(0.1, "primitive"))
-    # mu = 0.6: only the seeds remain for Roa-Suarez; ours are large
-    roa, prim, lp = sizes(0.6, "roa"), sizes(0.6, "primitive"), sizes(0.6, "lp")
+    # mu = 0.6: only the seeds remain for Roa-Suarez; ours are large (the LP's too: below)
+    roa, prim = sizes(0.6, "roa"), sizes(0.6, "primitive")
     assert np.all(roa == 1)
-    assert np.all(prim > 5) and np.all(lp >= prim)
+    assert np.all(prim > 5)
     # the transition: not collapsed at 0.27, collapsed at 0.28 (bisection: 0.2718)
     assert np.all(sizes(0.27, "roa") > 1) and np.all(sizes(0.28, "roa") == 1)
     # over the sweep, Roa-Suarez never beats the primitive test
     for mu in (0.15, 0.2, 0.25, 0.35, 0.45):
         assert np.all(sizes(mu, "roa") <= sizes(mu, "primitive"))
+
+
+@pytest.mark.slow   # the LP kernel of the ellipse compiles for this alone in the quick suite
+def test_lp_regions_do_not_collapse_on_ellipse():
+    """At mu = 0.6, where the Roa-Suarez regions are only the seeds, the LP test's regions hold
+    the primitive test's, which are large."""
+    obj = icr.ellipse()
+    c = icr.Frictional(mu=0.6, centre_wrench=False)
+    prim, lp = (icr.compute_icr(obj, ROA_GRASP, contact=c, tws=icr.SphereTWS(1e-3), test=t) for t in ("primitive", "lp"))
+    assert np.all(prim.sizes > 5)
+    assert all(set(p.tolist()) <= set(q.tolist()) for p, q in zip(prim.regions, lp.regions))
 
 
 def test_planar_conditions_record_the_two_edge_cone():
