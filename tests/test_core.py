@@ -6,8 +6,7 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-from icr_jax import growth, inclusion, zones as zmod
-from icr_jax import icr as core
+from icr_jax import inclusion, zones as zmod
 from icr_jax.wrenches import rotations
 
 from conftest import icr_obj, model_path
@@ -302,7 +301,9 @@ def test_lp_certificates_agree_with_highs():
 # ----------------------------------------------------------------------------- growth
 
 @pytest.mark.slow
-def test_frontier_equals_dense_and_overflow_reallocates():
+def test_frontier_equals_dense():
+    """The frontier and dense strategies give the same regions (the queue overflow and the
+    re-allocation are tested in test_big.py)."""
     obj = icr_obj("cup")
     c = icr.Frictional(0.5, 8)
     g = _cup_grasp()
@@ -310,18 +311,6 @@ def test_frontier_equals_dense_and_overflow_reallocates():
     b = icr.compute_icr(obj, g, contact=c, strategy="dense")
     for x, y in zip(a.regions, b.regions):
         np.testing.assert_array_equal(x, y)
-    # a queue of 4 overflows: the kernel must say so, and the caller must re-allocate
-    prep = core.prepare_grasp(core.wrench_table(obj, c), g, icr.InsphereTWS(0.75))
-    dtype = core.float_dtype()
-    Wd, nbd, ws = core.device_tables(obj, c, dtype)
-    import jax.numpy as jnp
-    out = growth.grow_connected(Wd, nbd, jnp.asarray(g, jnp.int32), jnp.asarray(prep.zones.A, dtype),
-                                jnp.asarray(prep.zones.e, dtype),
-                                jnp.zeros((4, obj.num_points + 1), jnp.int8),
-                                core.decision_band(dtype, ws, prep.eps), test="primitive", queue_capacity=4)
-    assert bool(np.any(out.overflow))
-    small = icr.compute_icr(obj, g, contact=c, strategy="frontier", kernel="lanes", queue_capacity=4)
-    np.testing.assert_array_equal(small.masks, a.masks)
 
 
 @pytest.mark.slow

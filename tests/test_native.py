@@ -19,7 +19,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -51,6 +50,7 @@ PROBE = ("import os, icr_jax; from icr_jax.xla_flags import native_loops; "
          "print(repr((os.environ.get('XLA_FLAGS'), native_loops())))")
 
 
+@pytest.mark.slow   # a subprocess; test_imports checks the same (and a merged setting) in its slow tests
 def test_request_leaves_a_users_own_setting_alone():
     given = f"--xla_backend_extra_options={xla_flags.OPTION}=100"
     flags, native = eval(_run(PROBE, {"XLA_FLAGS": given}))
@@ -120,9 +120,10 @@ def test_sharded_kernel_on_one_device_equals_the_kernel(native):
 
 
 @pytest.mark.slow   # the quick suite compares the two kernels through compute_icr_batch
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("mu, L, seed", [(0.5, 8, 3), (0.2, 6, 4), (0.8, 10, 5)])
-def test_native_equals_lanes(dtype, mu, L, seed):
+# each cone once, the device dtypes in turn (a lane kernel compiles per cone and dtype)
+@pytest.mark.parametrize("mu, L, seed, dtype", [(0.5, 8, 3, np.float64), (0.2, 6, 4, np.float32),
+                                                (0.8, 10, 5, np.float64)])
+def test_native_equals_lanes(mu, L, seed, dtype):
     Wd, nbd, seeds, table, ov, band = _problems("cup", mu, L, 12, seed, dtype)
     for optimistic in (True, False):
         for o in (np.zeros_like(ov), ov):

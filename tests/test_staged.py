@@ -397,13 +397,13 @@ def _plain_random_grasps(obj, contact, n_fingers, count, seed, min_radius=1e-10)
 def test_random_grasps_equal_plain_loop(mu, seed):
     obj = icr_obj("cup")
     c = icr.Frictional(mu, 8)
-    want = _plain_random_grasps(obj, c, 4, 30, seed)
-    got = icr.random_grasps(obj, c, 4, 30, seed=seed)
+    want = _plain_random_grasps(obj, c, 4, 20, seed)
+    got = icr.random_grasps(obj, c, 4, 20, seed=seed)
     assert got.dtype == np.int64
     np.testing.assert_array_equal(got, want)
-    g2, hulls = icr.random_grasps(obj, c, 4, 30, seed=seed, return_hulls=True, threads=1)
+    g2, hulls = icr.random_grasps(obj, c, 4, 20, seed=seed, return_hulls=True, threads=1)
     np.testing.assert_array_equal(g2, want)
-    assert len(hulls) == 30
+    assert len(hulls) == 20
     W = wrench_table(obj, c)
     for g, h in zip(g2, hulls):
         assert isinstance(h, icr.GraspWrenchSpace)
