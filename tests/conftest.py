@@ -74,6 +74,20 @@ def require_shared() -> Path:
                 f"folder laid out like tests/data/)", pytrace=False)
 
 
+def pytest_xdist_auto_num_workers(config):
+    """Workers for ``-n auto`` (pyproject.toml's default): one per CPU, at most 4.
+
+    One process leaves a core idle while it compiles or waits on a subprocess; more than 4
+    would mostly compile the same kernels again (each process compiles its own, or loads them
+    from the run's cache) and hold their memory.  ``-n 0`` runs in this process.
+    """
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))
+
+
 @pytest.fixture(scope="session")
 def shared() -> Path:
     return require_shared()

@@ -173,7 +173,7 @@ def rotation_to(n) -> np.ndarray:
         return np.eye(3)
     if abs(angle - math.pi) < ANGLE_EPS:
         return np.diag([1.0, -1.0, -1.0])
-    axis = np.cross(z, n)
+    axis = np.array([-n[1], n[0], 0.0])    # z x n
     axis = axis / np.linalg.norm(axis)
     Kx = np.array([[0.0, -axis[2], axis[1]],
                    [axis[2], 0.0, -axis[0]],
@@ -189,12 +189,12 @@ def wrenches(obj: RefObject, contact: Contact) -> np.ndarray:
     cols = local_columns(contact)
     S, M = obj.num_points, len(cols)
     W = np.empty((S, M, 6))
+    tau = np.empty((S, M, 3))
     for s in range(S):
         R = rotation_to(obj.normals[s])
-        f = cols[:, :3] @ R.T                                   # (M, 3): rows R f_m
-        tau = np.outer(cols[:, 3], R @ np.array([0.0, 0.0, 1.0]))  # R (0, 0, tau_m)
-        W[s, :, :3] = f
-        W[s, :, 3:] = (np.cross(obj.points[s], f) + tau) / obj.lam
+        W[s, :, :3] = cols[:, :3] @ R.T                         # (M, 3): rows R f_m
+        tau[s] = np.outer(cols[:, 3], R @ np.array([0.0, 0.0, 1.0]))   # R (0, 0, tau_m)
+    W[:, :, 3:] = (np.cross(obj.points[:, None, :], W[:, :, :3]) + tau) / obj.lam   # p x f + tau
     W.setflags(write=False)
     cache[contact] = W
     return W
