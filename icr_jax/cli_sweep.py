@@ -120,14 +120,19 @@ def conditions_from_args(args: argparse.Namespace) -> list:
     return grid(contacts, tws, _unique(args.test), _unique(args.explore))
 
 
-def _client(args):
+def _check_mode(args) -> None:
+    """Refuse option combinations that do not fit the execution mode (before anything runs)."""
     if args.workers is None and args.scheduler is None:
         if args.worker_writes:
             raise CLIError("--worker-writes needs --workers or --scheduler")
-        return None, None
-    if args.parallel is not None:
+    elif args.parallel is not None:
         raise CLIError("--parallel is for a sweep in this process; with --workers or --scheduler each "
                        "worker computes one chunk at a time")
+
+
+def _client(args):
+    if args.workers is None and args.scheduler is None:
+        return None, None
     try:
         from .cluster import local_client, connect
     except ImportError as exc:
@@ -136,7 +141,8 @@ def _client(args):
 
 
 def _run(args: argparse.Namespace) -> int:
-    split_host_cpu(args.host_devices)   # first: before anything starts JAX's backend
+    _check_mode(args)                   # a refused command changes nothing in the process
+    split_host_cpu(args.host_devices)   # then, before anything starts JAX's backend
     from .sweep import run_sweep
 
     enable_x64_if(args)

@@ -74,13 +74,18 @@ def require_shared() -> Path:
                 f"folder laid out like tests/data/)", pytrace=False)
 
 
+@pytest.hookimpl(optionalhook=True)   # without pytest-xdist (-p no:xdist) the hook is unknown
 def pytest_xdist_auto_num_workers(config):
-    """Workers for ``-n auto`` (pyproject.toml's default): one per CPU, at most 4.
+    """Workers for ``-n auto`` (pyproject.toml's default): one per CPU, at most 4, unless
+    ``PYTEST_XDIST_AUTO_NUM_WORKERS`` says otherwise (pytest-xdist then decides).
 
     One process leaves a core idle while it compiles or waits on a subprocess; more than 4
     would mostly compile the same kernels again (each process compiles its own, or loads them
-    from the run's cache) and hold their memory.  ``-n 0`` runs in this process.
+    from the run's cache) and hold their memory.  ``-n 0`` runs in this process (one test,
+    ``-s``, a debugger).
     """
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
     try:
         n = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not on Linux

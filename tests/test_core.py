@@ -303,7 +303,7 @@ def test_lp_certificates_agree_with_highs():
 @pytest.mark.slow
 def test_frontier_equals_dense():
     """The frontier and dense strategies give the same regions (the queue overflow and the
-    re-allocation are tested in test_big.py)."""
+    re-allocation are tested in test_big.py, and through kernels.grow in test_kernels.py)."""
     obj = icr_obj("cup")
     c = icr.Frictional(0.5, 8)
     g = _cup_grasp()

@@ -260,7 +260,8 @@ def test_planar_discrete_tws_and_insphere():
 # ----------------------------------------------------------------------------- the paper's finding
 
 def test_roa_suarez_collapses_on_ellipse():
-    """Sec. III-A: Roa-Suarez regions vanish for mu >= ~0.27; the primitive and LP regions do not."""
+    """Sec. III-A: Roa-Suarez regions vanish for mu >= ~0.27; the primitive regions do not (the LP's:
+    test_lp_regions_do_not_collapse_on_ellipse)."""
     obj = icr.ellipse()
     tws = icr.SphereTWS(1e-3)
 
@@ -282,13 +283,14 @@ def test_roa_suarez_collapses_on_ellipse():
         assert np.all(sizes(mu, "roa") <= sizes(mu, "primitive"))
 
 
-@pytest.mark.slow   # the LP kernel of the ellipse compiles for this alone in the quick suite
+@pytest.mark.slow   # in the quick suite, the only test that would compile the ellipse's LP kernel
 def test_lp_regions_do_not_collapse_on_ellipse():
     """At mu = 0.6, where the Roa-Suarez regions are only the seeds, the LP test's regions hold
     the primitive test's, which are large."""
     obj = icr.ellipse()
     c = icr.Frictional(mu=0.6, centre_wrench=False)
-    prim, lp = (icr.compute_icr(obj, ROA_GRASP, contact=c, tws=icr.SphereTWS(1e-3), test=t) for t in ("primitive", "lp"))
+    prim, lp = (icr.compute_icr(obj, ROA_GRASP, contact=c, tws=icr.SphereTWS(1e-3), test=t)
+                for t in ("primitive", "lp"))
     assert np.all(prim.sizes > 5)
     assert all(set(p.tolist()) <= set(q.tolist()) for p, q in zip(prim.regions, lp.regions))
 

@@ -64,8 +64,9 @@ def _conditions():
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """An uninterrupted CLI sweep (2 contact models x 2 tests, 3 chunks each), run in this
-    process (``cli.main``), so that the tests below reuse its compiled kernels; the sweeps in
-    subprocesses (killed; one host device per CPU, or 3) must give its files byte for byte."""
+    process (``cli.main``), so that the tests below reuse its compiled kernels; the CLI
+    processes of test_killed_sweep_resumes_to_identical_files (one host device per CPU) and
+    test_host_devices_change_speed_not_files (3) must write its files byte for byte."""
     out = tmp_path_factory.mktemp("sweep") / "ref"
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
