@@ -29,9 +29,10 @@ TWS_KINDS = ("sphere", "insphere", "discrete")
 
 CONFIGS = [(m, c, k) for m in MODELS for c in CENTERS for k in CONTACTS]
 # the quick suite (-m "not slow") keeps one configuration per contact model, covering every
-# model and both centres; the others run in the full suite
+# model and both centres; the others run in the full suite.  The soft finger's is on the cup:
+# its 9 columns are the frictional cone's with its centre, so the two share compiled kernels
 QUICK = {("cup", "mass", "F0.5L8c"), ("Fish_5k", "mass", "F0.8L7nc"),
-         ("sphere", "file", "S0.5L6t0.3"), ("sphere", "mass", "FL7")}
+         ("cup", "file", "S0.5L6t0.3"), ("sphere", "mass", "FL7")}
 
 
 def _params(cases, quick):
