@@ -6,6 +6,8 @@
 * The reference data (icrcpp's meshes and results, see tests/data/README.md) lives in
   ``tests/data/`` (``models/*.obj``, ``ref/*.json``).  ``$ICR_SHARED`` may name another folder
   laid out the same way; tests that need the data fail with a clear message if it is missing.
+* ``-n auto`` (pyproject.toml's default) means one xdist worker per CPU, at most 4
+  (``pytest_xdist_auto_num_workers`` below).
 * Cached loaders of the models for icr_jax and for the independent reference
   (tests/reference.py), and converters from one neutral case description to both
   libraries' contact / TWS objects.
