@@ -216,10 +216,11 @@ def host_threads(threads) -> int:
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
                                 or threads < 1):
         raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
-    return threads or min(8, _cpu_count())
+    return int(threads) if threads else min(8, cpu_count())
 
 
-def _cpu_count():
+def cpu_count() -> int:
+    """The CPUs this process may use (its affinity mask where the OS has one)."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover

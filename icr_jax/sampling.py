@@ -11,7 +11,6 @@ the call; nothing is kept between calls here.
 """
 from __future__ import annotations
 
-import os
 from concurrent.futures import Executor, ThreadPoolExecutor
 from contextlib import nullcontext
 from typing import Optional, Union
@@ -23,6 +22,7 @@ from .errors import HullError, ICRError, InvalidGraspError, InvalidOptionError
 from .gws import grasp_wrench_space, separated_from_origin
 from .icr import check_grasp, check_options, default_contact, default_tws
 from .mesh import GraspObject
+from .preparation import host_threads
 from .tws import TaskWrenchSpace, epsilon
 from .wrenches import wrench_table
 
@@ -35,17 +35,9 @@ def hull_bytes(h) -> int:
 
 
 def thread_count(threads=None) -> int:
-    """The host thread count asked for (validated), or the CPUs this process may use, at most 8."""
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
-                                or threads < 1):
-        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
-    if threads:
-        return int(threads)
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        cpus = os.cpu_count() or 1
-    return min(8, cpus)
+    """The host thread count asked for (validated), or the CPUs this process may use, at most 8
+    (``preparation.host_threads``: Qhull threads are counted alike for sampling and batches)."""
+    return host_threads(threads)
 
 
 def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory):

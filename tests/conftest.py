@@ -88,11 +88,8 @@ def pytest_xdist_auto_num_workers(config):
     """
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
         return None
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not on Linux
-        n = os.cpu_count() or 1
-    return max(1, min(n, 4))
+    from icr_jax.preparation import cpu_count
+    return max(1, min(cpu_count(), 4))
 
 
 @pytest.fixture(scope="session")
