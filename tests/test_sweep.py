@@ -38,9 +38,13 @@ ARGS = ["cup", "--mu", "0.5", "0.8", "--edges", "6", "--test", "primitive", "lp"
 CHUNKS = [f"chunk-{g:02d}-{k:06d}.json" for g in range(2) for k in range(3)]
 
 
+def _argv(out, *extra):
+    """icr-jax's arguments for the reference grid swept into ``out``."""
+    return ["sweep", *ARGS, "--out", str(out), *extra]
+
+
 def _cli(out, *extra):
-    return [sys.executable, "-c", "import sys; from icr_jax.cli import main; sys.exit(main())",
-            "sweep", *ARGS, "--out", str(out), *extra]
+    return [sys.executable, "-c", "import sys; from icr_jax.cli import main; sys.exit(main())", *_argv(out, *extra)]
 
 
 def _env():
@@ -71,7 +75,7 @@ def reference(tmp_path_factory):
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
         # one host device: asking for more here would change this whole test process
-        rc = cli.main(["sweep", *ARGS, "--host-devices", "1", "--out", str(out), "-q"])
+        rc = cli.main(_argv(out, "--host-devices", "1", "-q"))
     assert rc == 0, err.getvalue()
     return out
 
