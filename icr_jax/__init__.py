@@ -11,6 +11,7 @@ kernel on CPU; see :mod:`icr_jax.xla_flags`).  Submodules (``icr_jax.data``, ``i
 """
 import importlib as _importlib
 import importlib.util as _importlib_util
+from typing import TYPE_CHECKING as _TYPE_CHECKING
 
 __version__ = "0.1.0"
 
@@ -41,6 +42,27 @@ _EXPORTS = {
 _HOME = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = [name for names in _EXPORTS.values() for name in names]
+
+if _TYPE_CHECKING:   # what static tools (type checkers, editors) see; the same names as _EXPORTS
+    from .xla_flags import use_native_loops, native_loops  # noqa: F401
+    from .cache import enable_compilation_cache  # noqa: F401
+    from .mesh import load_object, from_trimesh, from_arrays, GraspObject  # noqa: F401
+    from .refinement import refine  # noqa: F401
+    from .contact import Frictionless, Frictional, SoftFinger  # noqa: F401
+    from .wrenches import primitive_wrenches  # noqa: F401
+    from .tws import SphereTWS, InsphereTWS, DiscreteTWS  # noqa: F401
+    from .task import ows_tws, minkowski_tws  # noqa: F401
+    from .planar import planar_object, ellipse  # noqa: F401
+    from .gws import grasp_wrench_space, GraspWrenchSpace  # noqa: F401
+    from .icr import compute_icr  # noqa: F401
+    from .result import ICRResult, Status, BatchResult  # noqa: F401
+    from .batch import compute_icr_batch  # noqa: F401
+    from .sampling import random_grasps  # noqa: F401
+    from .engine import Engine, EngineCache  # noqa: F401
+    from .method import Method  # noqa: F401
+    from .errors import (ICRError, InvalidMeshError, InvalidGraspError, InvalidContactError,  # noqa: F401
+                         InvalidTaskError, InvalidOptionError, NotForceClosureError, TWSNotContainedError,
+                         HullError, CapacityError, SweepError)
 
 
 def __getattr__(name: str):

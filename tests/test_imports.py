@@ -155,3 +155,17 @@ def test_all_matches_the_public_names():
     defined = {n for n, v in vars(errors).items() if isinstance(v, type) and issubclass(v, Exception)
                and v.__module__ == errors.__name__}
     assert exported_errors == defined
+
+
+def test_static_imports_name_the_lazy_exports():
+    # static tools (type checkers, editor completion) read the ``if _TYPE_CHECKING:`` imports,
+    # the running package reads _EXPORTS: the two must list the same names from the same modules
+    import ast
+    tree = ast.parse((REPO / "icr_jax" / "__init__.py").read_text())
+    blocks = [n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", None) == "_TYPE_CHECKING"]
+    assert len(blocks) == 1
+    static = {}
+    for node in blocks[0].body:
+        assert isinstance(node, ast.ImportFrom) and node.level == 1, ast.dump(node)
+        static.setdefault(node.module, set()).update(a.name for a in node.names if a.asname is None)
+    assert static == {m: set(names) for m, names in icr._EXPORTS.items()}
