@@ -222,10 +222,12 @@ class Engine:
 
     def icr(self, grasp, tws: Optional[TaskWrenchSpace] = None, test: str = "primitive",
             explore: str = "connected", throw: bool = True, dtype=None) -> ICRResult:
-        """One grasp (N,) through the batch path: ``compute_icr``'s ICRResult."""
+        """One grasp (N,) through the batch path, in one-grasp kernel calls unless the Method sets
+        ``batch_size``: ``compute_icr``'s ICRResult."""
         t0 = time.perf_counter()
         g = check_grasp(self.obj, grasp)
-        batch, preps = self._run(g[None], tws, test, explore, throw, dtype, None, None)
+        # one grasp: a one-grasp kernel call, where the Method leaves the batch size open
+        batch, preps = self._run(g[None], tws, test, explore, throw, dtype, None, None, self.method.batch_size or 1)
         r = batch.result(0)
         timing = dict(batch.timing_s, hull=preps[0].seconds, total=time.perf_counter() - t0)
         timing.pop("compile", None)
@@ -236,7 +238,8 @@ class Engine:
             explore: str = "connected", throw: bool = False, dtype=None, hulls=None,
             prepared=None) -> BatchResult:
         """Independent contact regions of the rows of ``grasps`` (B, N): ``compute_icr_batch``."""
-        return self._run(grasps, tws, test, explore, throw, dtype, hulls, prepared)[0]
+        return self._run(grasps, tws, test, explore, throw, dtype, hulls, prepared,
+                         self.method.batch_size or DEFAULT_BATCH_SIZE)[0]
 
     def _stream(self, g, tws, hulls, prepared, threads: int, pool):
         if prepared is not None:
@@ -245,7 +248,7 @@ class Engine:
             return iter(check_prepared(self.obj, prepared, self.wrenches, g, tws))
         return prepare_stream(self.obj, g, self.contact, tws, hulls, pool, threads, self.wrenches)
 
-    def _run(self, grasps, tws, test, explore, throw, dtype, hulls, prepared):
+    def _run(self, grasps, tws, test, explore, throw, dtype, hulls, prepared, batch_size: int):
         t_start = time.perf_counter()
         tws = default_tws() if tws is None else tws
         check_options(self.contact, tws, test, explore, self.method.strategy, self.obj)
@@ -256,7 +259,8 @@ class Engine:
         with self._pools.lease("qhull", threads) as pool, self._pools.lease("kernel", 1) as device:
             t0 = time.perf_counter()
             stream = self._stream(g, tws, hulls, prepared, threads, pool if threads > 1 else None)
-            preps, out, plan, t_hull = self._drive(runner, stream, device, len(g), throw, t0)
+            preps, out, plan, t_hull = self._drive(runner, stream, device, len(g), throw, t0,
+                                                   self._batch_size(runner, batch_size))
         self.last_calls = tuple(plan.calls)
         timing = {"hull": t_hull, "kernel": runner.t_kernel, "host": runner.t_host,
                   "compile": runner.t_compile, "total": time.perf_counter() - t_start}
@@ -264,23 +268,24 @@ class Engine:
         conds["num_grasps"] = len(g)
         return _batch_result(self.obj, preps, g.shape[1], out, conds, timing), preps
 
-    def _batch_size(self, runner) -> int:
-        """Grasps per kernel call: the Method's, bounded so that a call's (grasps x fingers x
+    @staticmethod
+    def _batch_size(runner, want: int) -> int:
+        """Grasps per kernel call: ``want``, bounded so that a call's (grasps x fingers x
         vertices) masks and overrides stay under 2^26 entries (and NATIVE_BATCH for that kernel)."""
         N, S = runner.N, runner.S
-        bs = max(1, min(self.method.batch_size or DEFAULT_BATCH_SIZE, (1 << 26) // (N * (S + 1))))
+        bs = max(1, min(want, (1 << 26) // (N * (S + 1))))
         return min(bs, NATIVE_BATCH) if runner.kernel_name == "native" else bs
 
-    def _drive(self, runner, stream, device, B: int, throw: bool, t0: float):
-        """Prepare the grasps from ``stream`` and hand each OK one to the schedule as it comes;
-        wait for every kernel call.  Returns (preps, (masks, sizes, host, lp), schedule, hull s)."""
+    def _drive(self, runner, stream, device, B: int, throw: bool, t0: float, batch_size: int):
+        """Prepare the grasps from ``stream`` and hand each OK one to the schedule (calls of
+        ``batch_size`` grasps) as it comes; wait for every kernel call.  Returns (preps, (masks, sizes, host, lp), schedule, hull s)."""
         N, S = runner.N, runner.S
         out = (np.zeros((B, N, S), bool), np.zeros((B, N), np.int64), np.zeros(B, np.int64),
                np.zeros(B, np.int64))
         m = self.method.min_zone_rows
         r_min = -(-int(m) // 32) * 32 if m is not None else 0   # the caller's capacity, not bucketed
         preps: list = []
-        plan = Schedule(runner, preps, device, self._batch_size(runner), r_min, *out)
+        plan = Schedule(runner, preps, device, batch_size, r_min, *out)
         try:
             for p in stream:
                 preps.append(p)

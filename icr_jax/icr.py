@@ -7,7 +7,6 @@ decision band, and the host float64 certification of what the device left undeci
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from typing import NamedTuple, Optional
@@ -352,7 +351,8 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
       dtype: device dtype, float32 (default) or float64; the regions are the same either way.
       method, engines, knobs: as :func:`icr_jax.compute_icr_batch` (one grasp per kernel call
         unless ``batch_size`` says otherwise).  The grasp runs through the batch path: the same
-        kernels and certification as ``compute_icr_batch``.
+        kernels and certification as ``compute_icr_batch``, and the same engine (its tables and
+        compiled kernels) for the same object, contact model and Method.
     Returns:
       ICRResult.
     """
@@ -362,7 +362,5 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
     if not isinstance(obj, GraspObject):
         raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
     method = Method.of(method, **knobs)
-    if method.batch_size is None:   # one grasp: one-grasp kernels, unless the caller chose a batch size
-        method = dataclasses.replace(method, batch_size=1)
     engine = (default_engines if engines is None else engines).get(obj, contact, method)
     return engine.icr(grasp, tws, test, explore, throw, dtype)

@@ -16,7 +16,6 @@
 """
 from __future__ import annotations
 
-import dataclasses
 import threading
 
 import numpy as np
@@ -282,16 +281,24 @@ def test_engine_cache_gives_threads_asking_at_once_one_engine():
 
 def test_compute_icr_runs_one_grasp_calls_with_a_method_of_the_callers():
     """A Method that leaves batch_size open gives compute_icr one-grasp kernel calls (not 64-grasp
-    ones padded with 63 empty grasps); one that sets it is obeyed."""
+    ones padded with 63 empty grasps); one that sets it is obeyed.  compute_icr and
+    compute_icr_batch share the engine of a Method (one copy of the wrench tables per object
+    and contact model), each with its own calls."""
     cup = icr.data.cup()
     cache = icr.EngineCache()
     assert icr.Method().batch_size is None
-    for method, want in ((icr.Method(min_zone_rows=256), 1), (icr.Method(min_zone_rows=256, batch_size=2), 2)):
+    for n, (method, want) in enumerate(((icr.Method(min_zone_rows=256), 1),
+                                        (icr.Method(min_zone_rows=256, batch_size=2), 2))):
         r = icr.compute_icr(cup, icr.data.CUP_GRASP, method=method, engines=cache)
         assert r.status == icr.Status.OK
-        eng = cache.get(cup, None, dataclasses.replace(method, batch_size=want))
+        eng = cache.get(cup, None, method)
         assert eng.last_calls and {c.batch_size for c in eng.last_calls} == {want}
-        assert len(cache) == (1 if want == 1 else 2)   # the engine that ran is the one looked up
+        assert len(cache) == n + 1   # the engine that ran is the one looked up
+    method = icr.Method(min_zone_rows=256)
+    b = icr.compute_icr_batch(cup, np.stack([icr.data.CUP_GRASP] * 3), method=method, engines=cache)
+    assert len(cache) == 2 and (b.masks[1] == r.masks).all()
+    calls = cache.get(cup, None, method).last_calls   # one call of the batch's size, not three of one
+    assert len(calls) == 1 and calls[0].grasps == (0, 1, 2) and calls[0].batch_size > 1
 
 
 def test_engine_cache_is_bounded_and_keyed_by_method():
