@@ -216,7 +216,7 @@ def load_model(name: str, center: str = "mass", normals: str = "auto"):
 
     c = None if center == "file" else center
     if name == "cup" and not os.path.exists(name):
-        return data.cup(center=c)
+        name = data.path("cup.obj")
     return load_object(name, center=c, normals=normals)
 
 

@@ -147,7 +147,7 @@ def _run(args: argparse.Namespace) -> int:
 
     enable_x64_if(args)
     conds = conditions_from_args(args)
-    obj = load_model(args.model, args.center)
+    obj = load_model(args.model, args.center, args.normals)
     mode = args.progress or ("bar" if sys.stderr.isatty() else "lines")
     say = print if mode == "lines" and not args.quiet else None
     client, cluster = _client(args)

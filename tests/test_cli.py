@@ -308,3 +308,17 @@ def test_normals_option(tmp_path, capsys, cup):
 def _nothing():
     import contextlib
     return contextlib.nullcontext()
+
+
+def test_sweep_loads_with_the_normals_option(tmp_path, capsys, cup):
+    # the sweep reads the model as compute does: --normals reaches the loader (and the header)
+    p = tmp_path / "cup_vn.obj"
+    P, N, F = cup.file_points(), cup.normals, cup.faces
+    lines = ["v %.17g %.17g %.17g" % tuple(x) for x in P] + ["vn %.17g %.17g %.17g" % tuple(-n) for n in N]
+    lines += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in f) for f in F]
+    p.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "s"
+    rc, _, err = run_main(["sweep", p, "--normals", "geometry", "--count", "1", "--quiet", "--out", out], capsys)
+    assert rc == 0, err
+    header = json.loads((out / "header.json").read_text())
+    assert {d["normals"] for d in header["arguments"]["details"]} == {"geometry"}
