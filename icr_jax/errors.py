@@ -43,7 +43,9 @@ class NotForceClosureError(ICRError):
 class TWSNotContainedError(ICRError):
     """The task wrench space is not inside the grasp wrench space.
 
-    ``worst_facet`` is the facet with the largest violation eps_h - b_h, ``violation`` that amount.
+    ``worst_facet`` is the facet with the largest violation eps_h - b_h, ``violation`` that amount
+    (-1 and nan from ``BatchResult.result(i, throw=True)``, which keeps no hulls; the message
+    names both).
     """
 
     def __init__(self, message: str, worst_facet: int = -1, violation: float = float("nan")):
@@ -71,13 +73,15 @@ class SweepError(ICRError):
     """A sweep folder holds a sweep with other arguments, or files that cannot be read (icr_jax.sweep)."""
 
 
-def error_for(status, message: str, insphere_radius: float = float("nan")) -> ICRError:
-    """The ICRError subclass that reports a non-OK :class:`~icr_jax.result.Status`."""
+def error_for(status, message: str, insphere_radius: float = float("nan"), worst_facet: int = -1,
+              violation: float = float("nan")) -> ICRError:
+    """The ICRError subclass that reports a non-OK :class:`~icr_jax.result.Status` (the one
+    rule for every caller); the other arguments fill in its attributes where they are known."""
     from .result import Status
 
     status = Status(int(status))
     if status == Status.NOT_FORCE_CLOSURE:
         return NotForceClosureError(message, float(insphere_radius))
     if status == Status.TWS_NOT_CONTAINED:
-        return TWSNotContainedError(message)
+        return TWSNotContainedError(message, int(worst_facet), float(violation))
     return {Status.HULL_FAILED: HullError, Status.INVALID_GRASP: InvalidGraspError}.get(status, ICRError)(message)

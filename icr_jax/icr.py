@@ -17,9 +17,8 @@ import numpy as np
 
 from . import growth as _growth
 from .contact import ContactModel, Frictional, Frictionless, SoftFinger
-from .errors import (HullError, ICRError, InvalidContactError, InvalidGraspError, InvalidMeshError,
-                     InvalidOptionError,
-                     InvalidTaskError, NotForceClosureError, TWSNotContainedError)
+from .errors import (HullError, InvalidContactError, InvalidGraspError, InvalidMeshError, InvalidOptionError,
+                     InvalidTaskError, error_for)
 from .gws import GraspWrenchSpace, grasp_wrench_space
 from .method import STRATEGIES
 from .inclusion import TESTS, band_for, decide_host, primitive_host
@@ -148,19 +147,17 @@ def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
 
 
 def raise_for(prep: PreparedGrasp):
-    """Turn a non-OK prepared grasp into its ICRError."""
-    if prep.status == Status.HULL_FAILED:
-        raise HullError(prep.message)
-    if prep.status == Status.NOT_FORCE_CLOSURE:
-        raise NotForceClosureError(prep.message, prep.gws.insphere_radius)
-    if prep.status == Status.INVALID_GRASP:
-        raise InvalidGraspError(prep.message)
-    if prep.status == Status.TWS_NOT_CONTAINED:
-        viol = prep.eps - prep.gws.b
-        h = int(np.argmax(viol))
-        raise TWSNotContainedError(prep.message, h, float(viol[h]))
-    if prep.status != Status.OK:
-        raise ICRError(prep.message)
+    """Raise a non-OK prepared grasp's ICRError (errors.error_for, with what its hull tells)."""
+    if prep.status == Status.OK:
+        return
+    kw = {}
+    if prep.gws is not None:
+        kw["insphere_radius"] = prep.gws.insphere_radius
+        if prep.status == Status.TWS_NOT_CONTAINED:
+            viol = prep.eps - prep.gws.b
+            kw["worst_facet"] = int(np.argmax(viol))
+            kw["violation"] = float(viol[kw["worst_facet"]])
+    raise error_for(prep.status, prep.message, **kw)
 
 
 # ----------------------------------------------------------------------------- device data

@@ -78,9 +78,12 @@ class ICRResult(_Measured):
       host_decisions: vertices re-decided on the host in float64.  lp_solves: HiGHS solves among them.
       conditions: every parameter of the computation (JSON-ready).
       timing_s: seconds spent in "hull" (Qhull, eps, zones), "kernel" (jitted tests and growth,
-        compile included on a first call), "host" (host re-decisions), "total".
+        compile included on a first call), "host" (host re-decisions), "total".  From
+        ``BatchResult.result(i)``: the whole batch's timing_s (its "compile" too), as a batch's
+        kernel calls serve many grasps at once.
       message: why the status is not OK.
-      gws: the grasp's GraspWrenchSpace, or None where no hull was built.
+      gws: the grasp's GraspWrenchSpace, or None where no hull was built (and from
+        ``BatchResult.result(i)``: a batch keeps no hulls).
       obj: the GraspObject the regions are on (None if not known: then no areas or radii).
     The properties ``areas`` (N,) (region surface areas, mesh units^2; analysis.region_areas; 0 if
     empty) and ``radii`` (N,) (shortest edge-path distance from each seed to the nearest vertex
