@@ -9,9 +9,10 @@ bad grasp, grasp not force closure, TWS not contained, unwritable output: any
 :class:`~icr_jax.errors.ICRError` or OSError), reported as one line
 ``icr-jax: error: <message>`` on stderr; 2 for a usage error (unknown option, bad value).
 
-Extension points.  Subcommands live in :data:`COMMANDS`, filled by :func:`register_command`.
-A module that adds one (e.g. ``sweep`` or ``bench``) calls ``register_command`` at import
-time and is listed in :data:`EXTENSION_MODULES`, which ``main`` imports when it exists.  The
+Extension points.  A subcommand is a :class:`Command`; each module of
+:data:`COMMAND_MODULES` lists its own in a ``COMMANDS`` tuple, and :func:`default_commands` gathers
+them.  A program adds one of its own by passing ``commands=cli.default_commands() + (Command(...),)``
+to :func:`main` or :func:`build_parser`.  The
 option groups used by ``compute`` (:func:`add_model_arguments`, :func:`add_contact_arguments`,
 :func:`add_tws_arguments`, :func:`add_test_arguments`, :func:`add_output_arguments`) and their
 readers (:func:`load_model`, :func:`contact_from_args`, :func:`tws_from_args`) are public so
@@ -22,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import json
 import math
 import os
@@ -31,7 +31,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 
 from .cli_report import _out, in_numbering, print_summary, write_json
 
-__all__ = ["main", "build_parser", "register_command", "COMMANDS", "EXTENSION_MODULES", "CLIError",
+__all__ = ["main", "build_parser", "default_commands", "Command", "COMMANDS", "COMMAND_MODULES", "CLIError",
            "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
            "add_output_arguments", "load_model", "contact_from_args", "tws_from_args", "write_json",
            "enable_x64_if"]
@@ -44,25 +44,9 @@ class CLIError(Exception):
 
 
 class Command(NamedTuple):
-    name: str
-    help: str
-    configure: Callable[[argparse.ArgumentParser], None]
-    run: Callable[[argparse.Namespace], int]
-    description: str = ""
+    """A subcommand.
 
-
-#: name -> Command, in registration order (the order ``--help`` lists them).
-COMMANDS: dict = {}
-
-#: Modules that register further subcommands; imported by ``main`` if they exist.
-EXTENSION_MODULES = ("icr_jax.cli_sweep", "icr_jax.cli_bench")
-
-
-def register_command(name: str, help: str, configure: Callable[[argparse.ArgumentParser], None],
-                     run: Callable[[argparse.Namespace], int], description: str = "") -> None:
-    """Add (or replace) a subcommand.
-
-    Args:
+    Attributes:
       name: the word after ``icr-jax``.
       help: one line for ``icr-jax --help``.
       configure: adds the subcommand's arguments to its ``ArgumentParser``.
@@ -70,7 +54,21 @@ def register_command(name: str, help: str, configure: Callable[[argparse.Argumen
         or :class:`CLIError` for a one-line error with exit status 1.
       description: the longer text of ``icr-jax NAME --help`` (default: ``help``).
     """
-    COMMANDS[name] = Command(name, help, configure, run, description or help)
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+    description: str = ""
+
+
+#: The modules whose ``COMMANDS`` tuples make up ``icr-jax`` (in the order ``--help`` lists them).
+COMMAND_MODULES = ("icr_jax.cli", "icr_jax.cli_sweep")
+
+
+def default_commands() -> tuple:
+    """The subcommands of ``icr-jax``: the ``COMMANDS`` of every module of COMMAND_MODULES."""
+    return tuple(cmd for mod in COMMAND_MODULES for cmd in importlib.import_module(mod).COMMANDS)
 
 
 # ----------------------------------------------------------------------------- value types
@@ -355,7 +353,6 @@ def _run_render(args: argparse.Namespace) -> int:
         raise CLIError(f"{args.result}: regions must be lists of vertex ids") from None
     if ids and (min(ids) < 0 or max(ids) >= obj.num_points):
         raise CLIError(f"{args.result} holds vertex ids outside 0..{obj.num_points - 1} of {args.model}")
-    grasp = conds.get("grasp")
     if grasp is not None and len(grasp) != len(payload["regions"]):
         raise CLIError(f"{args.result}: {len(payload['regions'])} regions but a grasp of {len(grasp)} ids")
     _render(obj, payload, args.png, views, args.dpi, args.title)
@@ -363,30 +360,23 @@ def _run_render(args: argparse.Namespace) -> int:
     return 0
 
 
-register_command(
-    "compute", "independent contact regions of one grasp (print, --json, --png)", _configure_compute,
-    _run_compute,
-    description="Compute the independent contact regions of one grasp on a mesh: one region of vertex ids "
+#: This module's subcommands (see :func:`default_commands`).
+COMMANDS = (
+    Command(
+        "compute", "independent contact regions of one grasp (print, --json, --png)", _configure_compute,
+        _run_compute,
+        description="Compute the independent contact regions of one grasp on a mesh: one region of vertex ids "
                 "per finger such that any choice of one vertex per region is still a force-closure grasp "
                 "that resists the task wrench space. Prints the regions; --json saves them, --png draws "
-                "them. Example: icr-jax compute cup --json out/cup.json --png out/cup.png")
-register_command(
-    "render", "draw a saved result (from compute --json) into a PNG", _configure_render, _run_render,
-    description="Draw the regions of a result saved by 'icr-jax compute --json' on its mesh. Example: "
-                "icr-jax render out/cup.json --model cup --png out/cup.png")
+                "them. Example: icr-jax compute cup --json out/cup.json --png out/cup.png"),
+    Command(
+        "render", "draw a saved result (from compute --json) into a PNG", _configure_render, _run_render,
+        description="Draw the regions of a result saved by 'icr-jax compute --json' on its mesh. Example: "
+                    "icr-jax render out/cup.json --model cup --png out/cup.png"),
+)
 
 
 # ----------------------------------------------------------------------------- main
-
-def _load_extensions() -> None:
-    for mod in EXTENSION_MODULES:
-        try:
-            spec = importlib.util.find_spec(mod)
-        except (ImportError, ValueError):  # pragma: no cover
-            spec = None
-        if spec is not None:
-            importlib.import_module(mod)
-
 
 HOST_DEVICE_FLAG = "--xla_force_host_platform_device_count"
 
@@ -407,24 +397,19 @@ def split_host_cpu(n=None) -> bool:
             n = len(os.sched_getaffinity(0))
         except AttributeError:  # pragma: no cover - not on Linux
             n = os.cpu_count() or 1
+    from .xla_flags import backends_started
+
     flags = os.environ.get("XLA_FLAGS", "")
-    if n <= 1 or HOST_DEVICE_FLAG in flags:
-        return False
-    try:
-        from jax._src import xla_bridge  # no public query of this; a future jax may move it
-        if xla_bridge.backends_are_initialized():
-            return False
-    except Exception:  # pragma: no cover - cannot tell, so leave the backend alone
+    if n <= 1 or HOST_DEVICE_FLAG in flags or backends_started():
         return False
     os.environ["XLA_FLAGS"] = f"{flags} {HOST_DEVICE_FLAG}={int(n)}".strip()
     return True
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full parser (every registered subcommand)."""
+def build_parser(commands: Optional[Sequence[Command]] = None) -> argparse.ArgumentParser:
+    """The full parser, one subparser per Command (default: :func:`default_commands`)."""
     from . import __version__
 
-    _load_extensions()
     p = argparse.ArgumentParser(
         prog=PROG,
         description="Independent contact regions (ICR) for force-closure grasps on triangle meshes "
@@ -437,17 +422,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "compilation cache; later runs of the same shapes then start faster)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     sub.required = True
-    for cmd in COMMANDS.values():
-        sp = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description)
+    for cmd in (default_commands() if commands is None else commands):
+        sp = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description or cmd.help)
         cmd.configure(sp)
         sp.set_defaults(_run=cmd.run, _parser=sp)
     return p
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Entry point of ``icr-jax``; returns the exit status (argparse exits 2 on usage errors)."""
+def main(argv: Optional[Sequence[str]] = None, commands: Optional[Sequence[Command]] = None) -> int:
+    """Entry point of ``icr-jax``; returns the exit status (argparse exits 2 on usage errors).
+
+    ``commands``: the subcommands to offer (default: :func:`default_commands`)."""
     from .xla_flags import use_native_loops; use_native_loops()  # noqa: E702 - before JAX starts
-    parser = build_parser()
+    parser = build_parser(commands)
     args = parser.parse_args(argv)
     from .errors import ICRError
 

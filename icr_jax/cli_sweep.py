@@ -1,4 +1,4 @@
-"""The ``icr-jax sweep`` subcommand (registered with :func:`icr_jax.cli.register_command`).
+"""The ``icr-jax sweep`` subcommand (its :data:`COMMANDS`, gathered by :func:`icr_jax.cli.default_commands`).
 
     icr-jax sweep cup --mu 0.2 0.5 0.8 --edges 6 8 10 --test primitive lp --count 1000 --out DIR
     icr-jax sweep cup ... --workers 2                  (a LocalCluster of 2 worker processes)
@@ -15,7 +15,7 @@ import argparse
 import sys
 
 from .cli import (HOST_DEVICE_FLAG, CLIError, _number, _out, add_model_arguments, enable_x64_if, load_model,
-                  register_command, split_host_cpu)
+                  Command, split_host_cpu)
 from .method import DEFAULT_BATCH_SIZE
 
 __all__ = []
@@ -175,7 +175,8 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-register_command(
+#: This module's subcommands (see :func:`icr_jax.cli.default_commands`).
+COMMANDS = (Command(
     "sweep", "regions of many random grasps over a grid of conditions, written incrementally and resumable",
     _configure, _run,
     description="For every combination of the listed conditions, compute the independent contact regions "
@@ -184,4 +185,4 @@ register_command(
                 "into --out. Killed midway and started again with the same arguments, a sweep resumes and "
                 "ends with exactly the files of an uninterrupted run, in one process or on Dask workers "
                 "(--workers, --scheduler). Example: icr-jax sweep cup --mu 0.2 0.5 0.8 --edges 6 8 10 "
-                "--test primitive lp --count 1000 --out out/table1")
+                "--test primitive lp --count 1000 --out out/table1"),)

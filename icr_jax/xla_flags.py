@@ -37,7 +37,8 @@ THRESHOLD = 2_000_000_000
 _EXTRA = "--xla_backend_extra_options="
 
 
-def _backends_started() -> bool:
+def backends_started() -> bool:
+    """Whether JAX has started its backends in this process (XLA has read its flags then)."""
     try:
         from jax._src import xla_bridge
         started = getattr(xla_bridge, "backends_are_initialized", None)   # JAX's own test, where it has one
@@ -73,7 +74,7 @@ def use_native_loops() -> bool:
     flags = os.environ.get("XLA_FLAGS", "")
     if OPTION in flags:
         return True
-    if _backends_started():
+    if backends_started():
         warnings.warn("icr_jax.use_native_loops() was called after JAX started its backends, "
                       "so XLA's loop option cannot take effect in this process; call it before "
                       "the first JAX computation (the lane kernel is used meanwhile)",

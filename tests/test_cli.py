@@ -209,7 +209,7 @@ def test_help_texts(capsys):
             assert action.help, f"{name} {action.option_strings or action.dest} has no help text"
 
 
-def test_registry_extension_point(capsys):
+def test_a_program_adds_its_own_command(capsys):
     calls = []
 
     def configure(p):
@@ -220,14 +220,21 @@ def test_registry_extension_point(capsys):
         print("hello", args.n)
         return 0
 
-    cli.register_command("hello_test", "a test command", configure, run)
+    mine = cli.default_commands() + (cli.Command("hello_test", "a test command", configure, run),)
     try:
-        rc, out, err = run_main(["hello_test", "--n", "5"], capsys)
-        assert rc == 0 and calls == [5] and "hello 5" in out
-        rc, out, err = run_main(["--help"], capsys)
-        assert "hello_test" in out
-    finally:
-        cli.COMMANDS.pop("hello_test", None)
+        rc = cli.main(["hello_test", "--n", "5"], commands=mine)
+    except SystemExit as exc:
+        rc = exc.code
+    out = capsys.readouterr().out
+    assert rc == 0 and calls == [5] and "hello 5" in out
+    with pytest.raises(SystemExit):
+        cli.main(["--help"], commands=mine)
+    assert "hello_test" in capsys.readouterr().out
+    # the default set is icr-jax's own, unchanged by the call above
+    assert [c.name for c in cli.default_commands()] == ["compute", "render", "sweep"]
+    with pytest.raises(SystemExit):
+        cli.main(["hello_test"])
+    assert "invalid choice" in capsys.readouterr().err
 
 
 @pytest.mark.slow
