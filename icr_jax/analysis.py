@@ -227,8 +227,8 @@ def uncertainty_grasp_index(obj, result) -> float:
     The sum over fingers of the Euclidean distance between the finger's grasp point (its
     seed) and its region's centre (:func:`region_centres`).  Small values mean every grasp
     point sits in the middle of its region, so it can move the furthest before it leaves.
-    Units: the mesh's length unit (metres for the bundled cup).  Raises ValueError if a
-    region is empty.
+    Units: the mesh's length unit (metres for the bundled cup).  Raises InvalidOptionError if
+    a region is empty.
     """
     regions, grasp = _unpack(result)
     centres = region_centres(obj, result)

@@ -1,7 +1,7 @@
 """The batch layer: many grasps of one object under one contact model and task.
 
 ``compute_icr_batch`` runs the grasps through an :class:`~icr_jax.engine.Engine` (from
-``engine.default_engines`` unless an EngineCache or an engine is given); ``random_grasps``
+``engine.default_engines`` unless an EngineCache is given); ``random_grasps``
 (re-exported from :mod:`icr_jax.sampling`) draws force-closure grasps.  Every grasp gets a
 Status; nothing raises for a single bad grasp.
 """

@@ -39,7 +39,7 @@ from .errors import InvalidOptionError
 from .inclusion import LaneZones, decide, decide_lanes, lane_zones
 from .zones import PAD, ZoneTable
 
-__all__ = ["Growth", "grow_connected", "grow_many", "grow_native", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
+__all__ = ["GrowthRun", "grow_connected", "grow_many", "grow_native", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
 
 UNKNOWN, PASS, FAIL = 0, 1, 2
 
@@ -53,12 +53,13 @@ def _verdict(passes, decided, o, optimistic):
     return ok, ~decided & (o == UNKNOWN)
 
 
-class Growth(NamedTuple):
-    """Output of a growth run.
+class GrowthRun(NamedTuple):
+    """Output of a growth kernel run over F finger problems (``kernels.Growth`` is the public
+    one-grasp form).
 
-    member: (N, S) bool region masks (optimistic where ``undecided``).
-    undecided: (N, S) bool vertices the device could not certify (and no override covered).
-    overflow: (N,) bool, a queue ran out of capacity: that problem is incomplete, re-allocate.
+    member: (F, S) bool region masks of the F finger problems (optimistic where ``undecided``).
+    undecided: (F, S) bool vertices the device could not certify (and no override covered).
+    overflow: (F,) bool, a queue ran out of capacity: that problem is incomplete, re-allocate.
     steps: () int32 loop iterations.
     """
 
@@ -68,10 +69,10 @@ class Growth(NamedTuple):
     steps: jax.Array
 
 
-def _no_problems(W) -> Growth:
-    """The Growth of zero finger problems on a mesh with wrench table W (S+1, M, K)."""
+def _no_problems(W) -> GrowthRun:
+    """The GrowthRun of zero finger problems on a mesh with wrench table W (S+1, M, K)."""
     S = W.shape[0] - 1
-    return Growth(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
+    return GrowthRun(jnp.zeros((0, S), bool), jnp.zeros((0, S), bool), jnp.zeros((0,), bool), jnp.int32(0))
 
 
 def _table_ids(table: ZoneTable, f):
@@ -108,7 +109,7 @@ def _lane_load(queue, tail, stamp, overflow, f, seed, nbr, S, Q, C):
 
 
 def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capacity, chunk=8,
-              optimistic=True) -> Growth:
+              optimistic=True) -> GrowthRun:
     """Breadth-first growth of F independent finger problems, on ``lanes`` persistent lanes.
 
     A finger problem is one finger of one grasp: its seed and its zones.  Each lane grows one
@@ -127,7 +128,7 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
       optimistic: grow through undecided vertices (True) or stop at them (False); traced, so
         both kinds of run share one compiled kernel.
     Returns:
-      Growth with member/undecided (F, S) and overflow (F,).
+      GrowthRun with member/undecided (F, S) and overflow (F,).
     """
     for name, v in (("lanes", lanes), ("queue_capacity", queue_capacity), ("chunk", chunk)):
         # a zero chunk would never advance a queue (a hang); zero lanes would grow nothing
@@ -195,7 +196,7 @@ def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes
     seeds_p = jnp.concatenate([seeds, jnp.full((1,), S, jnp.int32)])
     k = _Lanes(W, nbr, seeds_p, AT, e, overrides, band, optimistic, test, S, F, L, Q, C, nbr.shape[1])
     out = lax.while_loop(lambda c: jnp.any(c.lane_f < F), lambda c: _lane_step(k, c), _lane_start(k))
-    return Growth(out.member[:F, :S], out.und[:F, :S], out.overflow[:F], out.steps)
+    return GrowthRun(out.member[:F, :S], out.und[:F, :S], out.overflow[:F], out.steps)
 
 
 def _lane_start(k: _Lanes) -> _LaneState:
@@ -293,7 +294,7 @@ def _lane_step(k: _Lanes, c: _LaneState) -> _LaneState:
 
 
 def grow_connected(W, nbr, seeds, A, e, overrides, band, *, test, queue_capacity, chunk=8,
-                   optimistic=True) -> Growth:
+                   optimistic=True) -> GrowthRun:
     """One grasp: ``grow_many`` with one lane per finger.  Shapes as grow_many with F = N."""
     N = seeds.shape[0]
     band = jnp.broadcast_to(jnp.asarray(band, A.dtype), (N,))

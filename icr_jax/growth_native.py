@@ -27,7 +27,7 @@ from jax import lax
 
 from .decision import column_may_pass, column_passes, thresholds
 from .errors import InvalidOptionError
-from .growth import UNKNOWN, Growth, _no_problems, _table_ids, _verdict
+from .growth import UNKNOWN, GrowthRun, _no_problems, _table_ids, _verdict
 from .zones import ZoneTable
 
 __all__ = ["grow_native", "NATIVE_KEY_ROWS", "NATIVE_ROW_CHUNK"]
@@ -40,14 +40,14 @@ NATIVE_ROW_CHUNK = 16
 
 
 def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=True, *, queue_capacity,
-                key_rows: int = NATIVE_KEY_ROWS, row_chunk: int = NATIVE_ROW_CHUNK) -> Growth:
+                key_rows: int = NATIVE_KEY_ROWS, row_chunk: int = NATIVE_ROW_CHUNK) -> GrowthRun:
     """Breadth-first growth of F finger problems, primitive test, one problem and vertex at a time.
 
     Args as ``grow_many`` (``table`` a ZoneTable), for the primitive test only.  ``key_rows``:
     rows of each zone tested against every column first; ``row_chunk``: rows per step when a
     column is checked against a whole zone.
     Returns:
-      Growth with member/undecided (F, S), overflow (F,), steps = vertices tested.
+      GrowthRun with member/undecided (F, S), overflow (F,), steps = vertices tested.
     """
     for name, v in (("queue_capacity", queue_capacity), ("key_rows", key_rows), ("row_chunk", row_chunk)):
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
@@ -139,7 +139,7 @@ def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_cap
             jnp.zeros((S + 1, Z), jnp.int32), jnp.full((S + 1, Z), k.inf))
     member, und, _, overflow, steps, _, _, _ = lax.fori_loop(jnp.int32(0), jnp.int32(F),
                                                              lambda f, c: _native_problem(k, f, c), init)
-    return Growth(member[:, :S], und[:, :S], overflow, steps)
+    return GrowthRun(member[:, :S], und[:, :S], overflow, steps)
 
 
 def _native_problem(k: _Native, f, c):

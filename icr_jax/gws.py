@@ -33,7 +33,8 @@ __all__ = ["GraspWrenchSpace", "grasp_wrench_space", "qhull_facets", "separated_
            "FORCE_CLOSURE_EPS", "QHULL_ATTEMPTS"]
 
 FORCE_CLOSURE_EPS = 1e-10
-# (label, options passed to scipy); scipy adds "Qt" to each.
+# (label, options passed to scipy); scipy adds "Qt" to each.  "Qx Qt" is scipy's default set
+# (None), which holds "Qx" for K >= 5 only: for planar objects (K = 3) it runs without it.
 QHULL_ATTEMPTS: tuple = (("Q0 Qt", "Q0"), ("Qx Qt", None), ("QJ Qt", "QJ"))
 
 

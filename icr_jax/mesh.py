@@ -43,7 +43,8 @@ class GraspObject:
       indptr, indices: CSR neighbour lists (each list sorted ascending, deduplicated).
       lam: torque scale lambda = max_s ||points_s|| (same length unit as points).
       origin: (D,) the torque origin, in file coordinates.
-      origin_kind: "file", "mass", "centroid" or "custom".
+      origin_kind: "file", "mass", "surface_centroid" (center="mass" on a mesh that is not
+        closed), "centroid" or "custom".
       name: a label (the file name for loaded meshes).
       file_map: (V,) int64 object id of every file vertex (-1: dropped); identity if not welded.
       file_ids: (S,) int64 the smallest file vertex id behind every object vertex.

@@ -138,8 +138,8 @@ def prepare_batch(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWren
         return list(prepare_stream(obj, grasps, contact, tws, hulls, pool, threads))
 
 
-# grasps per task of the Qhull pool: a future per grasp costs the pool's (GIL-held) bookkeeping
-# about 9 us of wall time, a chunk of 8 about 1 us per grasp
+# grasps per task of the Qhull pool: the pool's bookkeeping of a future holds the GIL, so a
+# future per grasp would cost more than many hulls; chunks of 8 share it
 POOL_CHUNK = 8
 
 

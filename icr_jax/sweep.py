@@ -42,7 +42,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 import numpy as np
 
 from .contact import ContactModel
-from .errors import SweepError
+from .errors import InvalidMeshError, InvalidOptionError, SweepError
 from .mesh import GraspObject
 from .result import Status
 from .sweep_files import (FORMAT, HEADER, OLD_FORMATS, SUMMARY, SweepResult, SweepResults, atomic_write,
@@ -318,7 +318,7 @@ def _finished(running: dict, return_when, raise_first: bool = True):
 
 def _check_int(name, v, lo):
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise SweepError(f"{name} must be an integer >= {lo}, got {v!r}")
+        raise InvalidOptionError(f"{name} must be an integer >= {lo}, got {v!r}")
     return int(v)
 
 
@@ -328,13 +328,13 @@ def _conditions(obj, conditions, contact, tws, test, explore) -> list:
         conditions = [Condition(default_contact() if contact is None else contact,
                                 default_tws() if tws is None else tws, test, explore)]
     elif contact is not None or tws is not None or test != "primitive" or explore != "connected":
-        raise SweepError("give conditions= or contact/tws/test/explore, not both")
+        raise InvalidOptionError("give conditions= or contact/tws/test/explore, not both")
     conditions = list(conditions)
     if not conditions:
-        raise SweepError("a sweep needs at least one condition")
+        raise InvalidOptionError("a sweep needs at least one condition")
     for i, c in enumerate(conditions):
         if not isinstance(c, Condition):
-            raise SweepError(f"conditions[{i}] must be a sweep.Condition, got {type(c).__name__}")
+            raise InvalidOptionError(f"conditions[{i}] must be a sweep.Condition, got {type(c).__name__}")
         check_options(c.contact, c.tws, c.test, c.explore, "auto", obj)
     return conditions
 
@@ -397,11 +397,12 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
         change speed, not results, and are not part of the sweep's identity.
     Raises:
       SweepError: ``out`` holds a sweep with other arguments or of an older format, or files it
-        cannot read; bad sweep arguments.
+        cannot read.
+      InvalidOptionError: bad sweep arguments (counts, conditions, keywords that contradict).
       ICRError: bad conditions (contact model, TWS, options), or too few force-closure grasps.
     """
     if not isinstance(obj, GraspObject):
-        raise SweepError(f"a sweep needs a GraspObject (icr.load_object), got {type(obj).__name__}")
+        raise InvalidMeshError(f"a sweep needs a GraspObject (icr.load_object), got {type(obj).__name__}")
     conditions = _conditions(obj, conditions, contact, tws, test, explore)
     _check_modes(batch_kwargs, client, worker_writes, parallel)
     args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
@@ -426,14 +427,14 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
 
 
 def _check_modes(batch_kwargs: dict, client, worker_writes: bool, parallel) -> None:
-    """SweepError for run_sweep keywords that contradict each other or the sweep."""
+    """InvalidOptionError for run_sweep keywords that contradict each other or the sweep."""
     for k in ("hulls", "prepared"):
         if k in batch_kwargs:
-            raise SweepError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
+            raise InvalidOptionError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
     if worker_writes and client is None:
-        raise SweepError("worker_writes=True needs client= (Dask workers that write the chunk files)")
+        raise InvalidOptionError("worker_writes=True needs client= (Dask workers that write the chunk files)")
     if parallel is not None and client is not None:
-        raise SweepError("parallel= is for a sweep in one process; with client=, the workers run one chunk a task")
+        raise InvalidOptionError("parallel= is for a sweep in one process; with client=, the workers run one chunk a task")
 
 
 def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype) -> dict:
@@ -441,7 +442,7 @@ def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtyp
     from .icr import float_dtype
 
     count = _check_int("count", count, 1)
-    n_fingers = _check_int("fingers", n_fingers, 1)
+    n_fingers = _check_int("n_fingers", n_fingers, 1)
     seed = _check_int("seed", seed, 0)
     chunk_size = _check_int("chunk_size", chunk_size, 1)
     return sweep_arguments(obj, conditions, count, n_fingers, seed, chunk_size, float_dtype(dtype).name)

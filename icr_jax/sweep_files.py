@@ -16,7 +16,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .errors import SweepError
+from .errors import InvalidOptionError, SweepError
 from .mesh import GraspObject
 from .result import Status
 
@@ -230,14 +230,20 @@ class SweepResults(NamedTuple):
 
     def select(self, **match) -> list:
         """The results whose condition matches every keyword: ``test``, ``explore``, or a field of
-        the contact or TWS description (``mu=0.5, edges=8``; ``contact_kind=``, ``tws_kind=``)."""
-        def value(c, key):
-            if key in ("test", "explore"):
-                return c[key]
-            if key in ("contact_kind", "tws_kind"):
-                return c[key.split("_")[0]]["kind"]
-            return c["contact"].get(key, c["tws"].get(key, KeyError))
-        return [r for r in self.results if all(value(r.condition, k) == v for k, v in match.items())]
+        the contact or TWS description (``mu=0.5, edges=8``; ``contact_kind=``, ``tws_kind=``).
+        A condition without a field (``mu`` of a frictionless contact) does not match it; a
+        keyword that no condition has is an InvalidOptionError (a misspelt field matches nothing)."""
+        def fields(c) -> dict:
+            return {**c["contact"], **c["tws"], "test": c["test"], "explore": c["explore"],
+                    "contact_kind": c["contact"]["kind"], "tws_kind": c["tws"]["kind"]}
+
+        rows = [(r, fields(r.condition)) for r in self.results]
+        known = {k for _, f in rows for k in f} - {"kind"}
+        unknown = sorted(set(match) - known)
+        if unknown:
+            raise InvalidOptionError(f"no condition of this sweep has {', '.join(unknown)}; its fields: "
+                                     f"{', '.join(sorted(known))}")
+        return [r for r, f in rows if all(k in f and f[k] == v for k, v in match.items())]
 
 
 def _result_of(cond: dict, records: list, grasps: dict, N: int, S: int) -> SweepResult:

@@ -99,8 +99,8 @@ class SearchZones(NamedTuple):
 
     def finger_real(self, n: int):
         """(A (C, r, K), e (C, r)): ``finger(n)`` cut to its C = count[n] real zones and the r
-        rows the largest of them uses (what a host decision reads: a tenth of ``finger``'s
-        work on the cup), padding as in ``finger``."""
+        rows the largest of them uses (what a host decision reads, without the padding zones
+        and rows of ``finger``), padding as in ``finger``."""
         ids = self.facets[n, :int(self.count[n])]
         used = np.flatnonzero((ids >= 0).any(axis=0))
         ids = ids[:, :int(used[-1]) + 1 if used.size else 0]
@@ -271,7 +271,7 @@ def _incidence(gws: GraspWrenchSpace, n_fingers: int):
     M = gws.num_columns
     H, K = gws.simplices.shape
     perm = _scrambled(H)
-    pid = np.take(gws.simplices, perm, axis=0).ravel()   # take: 4x faster than fancy indexing here
+    pid = np.take(gws.simplices, perm, axis=0).ravel()   # take: faster than fancy indexing for this gather
     fid = np.repeat(perm, K)
     # a stable sort by point id keeps the scrambled facet order inside each zone (radix sort for
     # small ints, one pass for point ids < 256: this is most of the zone building time)

@@ -101,9 +101,9 @@ def test_workers_writing_the_files_give_the_same_bytes(one_process, client, tmp_
 
 
 def test_worker_writes_needs_a_client_and_parallel_none(tmp_path):
-    with pytest.raises(icr.SweepError, match="worker_writes=True needs client="):
+    with pytest.raises(icr.InvalidOptionError, match="worker_writes=True needs client="):
         sweep.run_sweep(data.cup(), tmp_path / "s", worker_writes=True, **KW)
-    with pytest.raises(icr.SweepError, match="parallel= is for a sweep in one process"):
+    with pytest.raises(icr.InvalidOptionError, match="parallel= is for a sweep in one process"):
         sweep.run_sweep(data.cup(), tmp_path / "s", client=object(), parallel=2, **KW)
     assert not (tmp_path / "s").exists()
 

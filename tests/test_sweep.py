@@ -116,6 +116,10 @@ def test_uninterrupted_sweep_files(reference):
     assert summary["num_grasps"] == 24 and summary["num_chunks"] == 6
     assert [c["icr_points"]["total"] for c in summary["conditions"]] == [int(r.sizes.sum()) for r in res.results]
     assert res.select(test="lp", mu=0.8)[0] is res[3]
+    assert [id(r) for r in res.select(test="primitive", contact_kind="frictional")] == [id(res[0]), id(res[2])]
+    assert res.select(mu=0.3) == []
+    with pytest.raises(icr.InvalidOptionError, match="no condition of this sweep has muu"):
+        res.select(muu=0.8)
 
 
 def test_chunk_grasps_depend_only_on_seed_contact_and_chunk(reference, tmp_path):
@@ -156,7 +160,7 @@ def test_chunks_computed_at_once_give_the_same_bytes(reference):
         finally:
             runner.close()
         assert got == want, parallel
-    with pytest.raises(icr.SweepError, match="parallel"):
+    with pytest.raises(icr.InvalidOptionError, match="parallel"):
         sweep.ChunkRunner(cup, _conditions(), args, {}, parallel=0)
 
 
@@ -327,15 +331,15 @@ def test_run_sweep_api_resumes_and_checks(tmp_path):
     with pytest.raises(SweepError, match="object_sha256"):
         sweep.run_sweep(other, out, count=4, seed=5, chunk_size=2)
     assert _result_files(out) == files
-    with pytest.raises(SweepError, match="chunk_size"):
+    with pytest.raises(icr.InvalidOptionError, match="chunk_size"):
         sweep.run_sweep(cup, tmp_path / "x", count=4, chunk_size=0)
     with pytest.raises(icr.InvalidOptionError):
         sweep.run_sweep(cup, tmp_path / "y", count=4, test="fast")
-    with pytest.raises(SweepError, match="not both"):
+    with pytest.raises(icr.InvalidOptionError, match="not both"):
         sweep.run_sweep(cup, tmp_path / "z", conditions=_conditions(), count=4, test="lp")
-    with pytest.raises(SweepError, match="sweep.Condition"):
+    with pytest.raises(icr.InvalidOptionError, match="sweep.Condition"):
         sweep.run_sweep(cup, tmp_path / "z", conditions=[("frictional", "lp")], count=4)
-    with pytest.raises(SweepError, match="hulls"):
+    with pytest.raises(icr.InvalidOptionError, match="hulls"):
         sweep.run_sweep(cup, tmp_path / "z", count=2, hulls=[None, None])
     (tmp_path / "file").write_text("")
     with pytest.raises(SweepError, match="not a folder"):
