@@ -16,10 +16,9 @@ from .method import Method
 from .preparation import check_object, prepare_batch
 from .result import BatchResult
 from .sampling import random_grasps  # noqa: F401  (re-exported)
-from .schedule import plan_capacities
 from .tws import TaskWrenchSpace
 
-__all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch", "plan_capacities"]
+__all__ = ["BatchResult", "compute_icr_batch", "random_grasps", "prepare_batch"]
 
 
 def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,

@@ -28,9 +28,9 @@ from jax import lax
 
 from .decision import (LP_THRESHOLD, TESTS, band_for, column_passes, thresholds, vertex_decided,
                        vertex_passes, zone_fails, zone_passes)
-from .inclusion_host import _row_pair_fail_host, _segment_ok_host, decide_host, lp_value, primitive_host  # noqa: F401
+from .inclusion_host import decide_host, lp_value, primitive_host  # noqa: F401  (re-exported)
 from .inclusion_lp import EXACT as _EXACT
-from .inclusion_lp import LP_CENTRING, LP_ITERATIONS, _lp_pairs, _lp_zone, lp_interior_point  # noqa: F401
+from .inclusion_lp import LP_ITERATIONS, _lp_pairs, _lp_zone, lp_interior_point
 
 __all__ = ["LP_THRESHOLD", "KEY_ROWS", "LaneZones", "lane_zones", "decide", "decide_lanes",
            "decide_lanes_dense", "decide_host", "primitive_host", "lp_value", "band_for",

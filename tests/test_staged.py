@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 import icr_jax as icr
 from icr_jax import icr as core
 from icr_jax import inclusion
+from icr_jax import inclusion_host
 from icr_jax import zones as zmod
 from icr_jax.batch import prepare_batch
 from icr_jax.wrenches import wrench_table
@@ -177,7 +178,7 @@ def test_interior_point_certificates_match_highs(dtype):
                     Gz = G[zi][e[zi] > -1e29]
                     if (Gz.max(axis=0) <= 0).any() or (Gz.min(axis=1) > 0).any():
                         continue                                         # a column or a row settles it
-                    if inclusion._segment_ok_host(Gz, 0.0) or inclusion._row_pair_fail_host(Gz, 0.0):
+                    if inclusion_host._segment_ok_host(Gz, 0.0) or inclusion_host._row_pair_fail_host(Gz, 0.0):
                         continue
                     hard.append((4 * j + n, int(s), zi))
     assert len(hard) >= 8, len(hard)

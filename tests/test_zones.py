@@ -71,7 +71,7 @@ def test_search_zones_gather_on_demand():
 
 def test_plan_capacities_merges_only_upwards():
     """Every grasp runs at a capacity >= its own; rare small buckets merge up; compiled shapes are preferred."""
-    from icr_jax.batch import plan_capacities
+    from icr_jax.schedule import plan_capacities
 
     groups = {(9, 256): [1, 2], (9, 384): list(range(10, 400)), (9, 512): [5, 6], (7, 96): [0]}
     for compiled in (lambda z, r: False, lambda z, r: r == 384, lambda z, r: True):
