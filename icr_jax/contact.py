@@ -153,10 +153,11 @@ class SoftFinger(Frictional):
     """Soft-finger contact: the frictional cone plus two torsion columns.
 
     The torsion columns are (0, 0, F) with a torque of +mu_t F and -mu_t F about the normal
-    (divided by lambda like every torque).
+    (divided by lambda like every torque).  ``mu_t`` (>= 0, a keyword) has no default, as
+    ``mu`` has none: with mu_t = 0 the torsion columns would be copies of the centre column.
     """
 
-    mu_t: float = 0.0
+    mu_t: float = dataclasses.field(kw_only=True)
 
     def __post_init__(self):
         super().__post_init__()

@@ -528,7 +528,7 @@ def test_task_and_planar_errors(cup):
     raises(icr.InvalidMeshError, lambda: icr.ellipse(n=2), "n", "2")
     raises(icr.InvalidMeshError, lambda: icr.planar_object(np.zeros((3, 3)), np.zeros((3, 3))), "(3, 3)")
     el = icr.ellipse()
-    raises(icr.InvalidContactError, lambda: icr.compute_icr(el, [0, 20, 40], contact=icr.SoftFinger(mu=0.5)),
+    raises(icr.InvalidContactError, lambda: icr.compute_icr(el, [0, 20, 40], contact=icr.SoftFinger(mu=0.5, mu_t=0.1)),
            "3-D")
     raises(icr.InvalidTaskError, lambda: icr.compute_icr(el, [0, 20, 40], tws=icr.DiscreteTWS(np.zeros((2, 6)))),
            "6 entries", "3")
@@ -539,3 +539,10 @@ def test_error_hierarchy():
                 icr.InvalidOptionError, icr.NotForceClosureError, icr.TWSNotContainedError, icr.HullError,
                 icr.CapacityError):
         assert issubclass(cls, icr.ICRError) and issubclass(cls, ValueError)
+
+
+def test_soft_finger_needs_its_torsion_coefficient():
+    # no silent default: mu_t = 0 would make the torsion columns copies of the centre column
+    with pytest.raises(TypeError, match="mu_t"):
+        icr.SoftFinger(mu=0.5, edges=6)
+    assert icr.SoftFinger(mu=0.5, edges=6, mu_t=0.0).num_columns(3) == 9
