@@ -40,15 +40,16 @@ from .gws import QHULL_ATTEMPTS
 from .icr import (check_grasp, check_options, conditions, decision_band, default_contact, default_tws,
                   device_tables, float_dtype, prepare_grasp, resolve_on_host)
 from .mesh import GraspObject
+from .preparation import check_grasps
 from .result import Status
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
 from .zones import PAD, SearchZones
 
 __all__ = ["Capacity", "Setup", "Prepared", "Growth", "prepare", "vertex_tests", "grow", "finish",
-           "needed_capacity", "TESTS"]
+           "needed_capacity", "SUPPORTED_TESTS"]
 
-TESTS = ("primitive", "lp")
+SUPPORTED_TESTS = ("primitive", "lp")   # the tests the functional core runs (not "roa")
 # the Qhull option labels a hull can have; Prepared.qhull holds an index into this ("" = no hull)
 QHULL_LABELS = ("",) + tuple(label for label, _ in QHULL_ATTEMPTS)
 # bytes of UTF-8 message kept per grasp (a message is a few hundred bytes; longer ones are cut)
@@ -161,12 +162,7 @@ class Growth(NamedTuple):
 
 def _check_grasps(obj: GraspObject, grasps) -> np.ndarray:
     """grasps as a (B, N) int64 array, or InvalidGraspError naming the first bad row."""
-    try:
-        g = np.asarray(grasps)
-    except Exception:
-        raise InvalidGraspError(f"grasps must be a (B, N) array of vertex ids, got {grasps!r:.200}") from None
-    if g.ndim != 2 or g.shape[0] == 0 or g.shape[1] == 0:
-        raise InvalidGraspError(f"grasps must have shape (B, N) with B, N >= 1, got {g.shape}")
+    g = check_grasps(obj, grasps)
     rows = []
     for i, row in enumerate(g):
         try:
@@ -265,14 +261,19 @@ def prepare(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
         rounded up (R to a multiple of 32), Z = M and Q = S.  Give one to let several batches share compiled kernels.
       dtype: the device dtype, float32 (default) or float64.
     Returns:
-      ``Prepared`` with leading axis B.  Raises InvalidGraspError for ids out of range or
-      repeated, CapacityError when the grasps do not fit ``capacity``.
+      ``Prepared`` with leading axis B; a grasp that is not force closure (or whose TWS is not
+      contained, or whose hull fails) has that ``status`` and grows nothing, as in
+      ``compute_icr_batch``.
+    Raises:
+      InvalidGraspError for a row with ids out of range or repeated, naming it: unlike
+      ``compute_icr_batch`` (status INVALID_GRASP for that row), a Prepared has no slot for a
+      row it cannot index.  CapacityError when the grasps do not fit ``capacity``.
     """
     contact = default_contact() if contact is None else contact
     tws = default_tws() if tws is None else tws
     check_options(contact, tws, test, "connected", obj=obj)
-    if test not in TESTS:
-        raise InvalidOptionError(f"the functional core supports test in {TESTS}, got {test!r}")
+    if test not in SUPPORTED_TESTS:
+        raise InvalidOptionError(f"the functional core supports test in {SUPPORTED_TESTS}, got {test!r}")
     dtype = float_dtype(dtype)
     g = _check_grasps(obj, grasps)
     W64 = wrench_table(obj, contact)
