@@ -1,7 +1,9 @@
 """icr_jax: Independent Contact Regions for force-closure grasps, in JAX.
 
 Pipeline (one module per stage): mesh -> wrenches -> gws, zones (host, Qhull) ->
-inclusion (jit) -> growth (jit) -> icr (results).  See README.md.
+inclusion (jit) -> growth (jit) -> result.  On top: icr (one grasp), engine, runner and
+schedule (the batch path and its kernel calls), batch, kernels (the functional core), sweep
+and cluster, cli, plot.  See README.md.
 
 Importing icr_jax changes no environment variable and no JAX setting: it imports nothing (not
 even JAX) until a name is used, and then sets nothing itself.  Call

@@ -218,7 +218,7 @@ def _lane_start(k: _Lanes) -> _LaneState:
 def _lane_zones_of(k: _Lanes, f):
     """One lane's copy of problem f's zones: (key, rows, band) of ``inclusion.LaneZones`` (roa:
     (AT (Z, K, R), e (Z, R), band)).  An idle lane (f = F) gets padding (PAD passes at once, so
-    idle lanes cost no stage-3 work)."""
+    idle lanes cost no phase-3 work)."""
     g = jnp.minimum(f, k.F - 1)
     if isinstance(k.AT, ZoneTable):
         ids = _table_ids(k.AT, g)                                  # (Z, R)

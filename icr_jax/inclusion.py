@@ -36,7 +36,7 @@ __all__ = ["LP_THRESHOLD", "KEY_ROWS", "LaneZones", "lane_zones", "decide", "dec
            "decide_lanes_dense", "decide_host", "primitive_host", "lp_value", "band_for",
            "lp_interior_point"]
 
-# rows of each zone that stage 1 of decide_lanes tests against every column
+# rows of each zone that phase 1 of decide_lanes tests against every column
 KEY_ROWS = 32
 
 
@@ -44,13 +44,13 @@ class LaneZones(NamedTuple):
     """Zones of L lanes laid out for ``decide_lanes``'s matrix products.
 
     Each facet row is (a, e): the offset is a (K+1)-th coordinate, paired with a constant 1
-    appended to every wrench, so a . w + e is one product and each stage one batched matmul
+    appended to every wrench, so a . w + e is one product and each phase one batched matmul
     (on the CPU faster than the same sums written elementwise).
 
     Attributes:
       key: (L, K+1, Z*R0) the first R0 (key) rows of each zone, zone-major along the last axis
-        (stage 1's operand, so that it needs no transpose per call).
-      rows: (L, Z, K+1, R) every row of each zone (stages 2 and 3; a (lane, zone) is one
+        (phase 1's operand, so that it needs no transpose per call).
+      rows: (L, Z, K+1, R) every row of each zone (phases 2 and 3; a (lane, zone) is one
         contiguous block, which XLA gathers far faster than a strided one).
     """
 
@@ -80,10 +80,10 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
 
     Args:
       A: (L, Z, R, K), e: (L, Z, R) zones; Wc: (L, C, M, K) candidates' wrenches; band: (L,).
-      open_capacity: (candidate, zone) pairs given the full test at once (stage 3 below).
-      key_rows: rows of each zone tested against every column in stage 1.
-      lp_capacity, lp_iterations: LPs solved at once in stage 4, and the iterations spent.
-      valid: optional (L, C) bool; the other candidates (queue padding) get no stage 3 or 4
+      open_capacity: (candidate, zone) pairs given the full test at once (phase 3 below).
+      key_rows: rows of each zone tested against every column in phase 1.
+      lp_capacity, lp_iterations: LPs solved at once in phase 4, and the iterations spent.
+      valid: optional (L, C) bool; the other candidates (queue padding) get no phase 3 or 4
         work, and their flags are meaningless.
       AT: optional (L, Z, K, R), A with rows last; A may then be None.
       zones: optional ``LaneZones`` (the growth kernel's layout, built once per problem); A, AT
@@ -92,7 +92,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
       (passes, decided), each (L, C) bool: ``passes`` is certain where ``decided``.
     Padded facets (A = 0, e = PAD) never fail a zone; padded zones pass everything.
 
-    The full test costs Z R M K multiply-adds per candidate; most of it is avoided in stages:
+    The full test costs Z R M K multiply-adds per candidate; most of it is avoided in phases:
 
     1. every column against the first ``key_rows`` rows of each zone (zones.py puts the rows
        in a scrambled order, so these are a spread sample of the zone's facets): a zone where
@@ -107,7 +107,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
     4. (LP test) pairs that no certificate settled get an interior-point solve of the LP
        (``lp_interior_point``), whose iterates are checked as certificates.
 
-    Every stage certifies with the margin ``band``, so the decisions are those of the
+    Every phase certifies with the margin ``band``, so the decisions are those of the
     unstaged test (``decide_lanes_dense``).
     """
     if test == "roa":
@@ -133,7 +133,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
 
 
 def _screen(zones: LaneZones, Wa, tp, tf, lp: bool):
-    """Stages 1 and 2 of ``decide_lanes``: (zpass, zfail, margin) of every (lane, candidate, zone).
+    """Phases 1 and 2 of ``decide_lanes``: (zpass, zfail, margin) of every (lane, candidate, zone).
 
     Wa (L, C, M, K+1) wrenches with the constant 1; tp, tf (L,).  zpass, zfail (L, C, Z) bool;
     margin (L, C, Z) the best key-row failure certificate's value (LP test; None otherwise).
@@ -142,7 +142,7 @@ def _screen(zones: LaneZones, Wa, tp, tf, lp: bool):
     R0 = zones.key.shape[-1] // Z
     C, M = Wa.shape[1], Wa.shape[2]
     b4 = tf[:, None, None, None]
-    # stage 1: key rows, every column: one (C M, K+1) x (K+1, Z R0) product per lane
+    # phase 1: key rows, every column: one (C M, K+1) x (K+1, Z R0) product per lane
     GA = jnp.matmul(Wa.reshape(L, C * M, K1), zones.key, precision=_EXACT).reshape(L, C, M, Z, R0)
     colA = jnp.swapaxes(GA.max(axis=-1), 2, 3)                   # (L, C, Z, M)
     margin = None
@@ -152,7 +152,7 @@ def _screen(zones: LaneZones, Wa, tp, tf, lp: bool):
         margin = rowmin.max(axis=-1)
     else:
         zfail = zone_fails(colA, b4)                             # maxima over key rows: a lower bound
-    # stage 2: the best column on the key rows against all rows (the key rows again: a little
+    # phase 2: the best column on the key rows against all rows (the key rows again: a little
     # more work than the others alone, cheaper than a second copy of the zones without them)
     best = jnp.argmin(colA, axis=-1)                             # (L, C, Z)
     dmax = jnp.take_along_axis(colA, best[..., None], axis=-1)[..., 0]
@@ -207,7 +207,7 @@ def _pick(open_, size: int, margin):
 
 
 def _full_tests(zones: LaneZones, Wa, tp, tf, open_, zpass, zfail, margin, open_capacity: int):
-    """Stage 3 of ``decide_lanes``: the full test of the open pairs, ``open_capacity`` at a time.
+    """Phase 3 of ``decide_lanes``: the full test of the open pairs, ``open_capacity`` at a time.
 
     open_, zpass, zfail (L, C, Z) bool; ``margin`` as ``_screen``'s (None: primitive test).
     Returns (zpass, zfail, hard): hard (L, C, Z) the LP pairs no certificate settled.
@@ -222,7 +222,7 @@ def _full_tests(zones: LaneZones, Wa, tp, tf, open_, zpass, zfail, margin, open_
         G, li = _pair_values(zones, Wa, idx)
         if lp:
             ok, fail = _lp_pairs(G, tp[li], tf[li])
-            # what the certificates leave open goes to the LP solver of stage 4
+            # what the certificates leave open goes to the LP solver of phase 4
             hard = hard.reshape(-1).at[idx].set(~ok & ~fail, mode="drop").reshape(open_.shape)
         else:
             colmax = G.max(axis=-1)                              # (P, M)
@@ -238,7 +238,7 @@ def _full_tests(zones: LaneZones, Wa, tp, tf, open_, zpass, zfail, margin, open_
 
 
 def _lp_solves(zones: LaneZones, Wa, tp, tf, hard, zpass, zfail, lp_capacity: int, lp_iterations: int):
-    """Stage 4 of ``decide_lanes`` (LP test): an interior-point solve of Algorithm 2's LP for the
+    """Phase 4 of ``decide_lanes`` (LP test): an interior-point solve of Algorithm 2's LP for the
     pairs still open, hard (L, C, Z), ``lp_capacity`` at a time; its primal and dual iterates
     are checked as certificates.  Returns (zpass, zfail), (L, C, Z)."""
     T = hard.size

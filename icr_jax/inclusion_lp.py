@@ -19,7 +19,7 @@ from .decision import thresholds, zone_passes
 
 __all__ = ["lp_interior_point", "LP_ITERATIONS", "LP_CENTRING"]
 
-# interior-point iterations for the LPs no cheap certificate settles (decide_lanes, stage 4)
+# interior-point iterations for the LPs no cheap certificate settles (decide_lanes, phase 4)
 LP_ITERATIONS = 15
 # its centring parameter: the fraction of the current duality measure each Newton step aims at
 # (chosen on cup grasps for the fewest LPs left to the host)

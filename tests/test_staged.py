@@ -125,7 +125,7 @@ def _cup_args(mu, dtype, wide=False):
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
 @pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_equals_dense_on_cup_zones(test, dtype):
-    """Zones of 512 rows: stage 1 sees KEY_ROWS of them, stage 2 the rest; groups of 4 pairs."""
+    """Zones of 512 rows: phase 1 sees KEY_ROWS of them, phase 2 the rest; groups of 4 pairs."""
     key_rows = inclusion.KEY_ROWS
     stats = []
     for mu in (0.2, 0.8):
@@ -141,9 +141,8 @@ def test_staged_equals_dense_on_cup_zones(test, dtype):
     assert all(p > 0 and f > 0 for p, f in stats), stats
 
 
-# This test found that stage 4's lp_interior_point went NaN on the sentinel's LPs (every
-# column equal, padded rows) and certified false passes from NaN iterates; certify() now
-# rejects non-finite iterates.
+# The sentinel's LPs (every column equal, padded rows) drive phase 4's lp_interior_point to NaN
+# iterates: certify() must reject non-finite iterates, or they certify false passes.
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
@@ -215,7 +214,7 @@ L_, Z_, R_, M_, K_, C_ = 2, 3, 12, 4, 6, 6
        shift=st.sampled_from([-0.8, -0.4, 0.0, 0.3]), grid=st.booleans(),
        band=st.sampled_from([0.0, 1e-12, 0.05]))
 def test_staged_equals_dense_on_random_zones(seed, test, key_rows, pad_frac, pad_zone, shift, grid, band):
-    """Key rows 2 (stage 2 sees the other 10) or all 12; groups of 1 or 3 (candidate, zone) pairs."""
+    """Key rows 2 (phase 2 sees the other 10) or all 12; groups of 1 or 3 (candidate, zone) pairs."""
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(L_, Z_, R_, K_))
     A /= np.linalg.norm(A, axis=-1, keepdims=True)
