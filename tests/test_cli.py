@@ -294,12 +294,17 @@ def test_dropped_file_id_is_a_clear_error(capsys, unreferenced_obj):
     assert rc == 1 and "dropped" in one_line_error(err)
 
 
-def test_normals_option(tmp_path, capsys, cup):
-    p = tmp_path / "out.obj"
+def _write_with_file_normals(p, cup):
+    """The cup as an OBJ with its (outward) file normals on every corner."""
     P, N, F = cup.file_points(), cup.normals, cup.faces
     lines = ["v %.17g %.17g %.17g" % tuple(x) for x in P] + ["vn %.17g %.17g %.17g" % tuple(-n) for n in N]
     lines += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in f) for f in F]
     p.write_text("\n".join(lines) + "\n")
+
+
+def test_normals_option(tmp_path, capsys, cup):
+    p = tmp_path / "out.obj"
+    _write_with_file_normals(p, cup)
     want = icr.compute_icr(cup, data.CUP_GRASP)
     for pol in ("auto", "geometry"):
         j = tmp_path / f"{pol}.json"
@@ -320,10 +325,7 @@ def _nothing():
 def test_sweep_loads_with_the_normals_option(tmp_path, capsys, cup):
     # the sweep reads the model as compute does: --normals reaches the loader (and the header)
     p = tmp_path / "cup_vn.obj"
-    P, N, F = cup.file_points(), cup.normals, cup.faces
-    lines = ["v %.17g %.17g %.17g" % tuple(x) for x in P] + ["vn %.17g %.17g %.17g" % tuple(-n) for n in N]
-    lines += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in f) for f in F]
-    p.write_text("\n".join(lines) + "\n")
+    _write_with_file_normals(p, cup)
     out = tmp_path / "s"
     rc, _, err = run_main(["sweep", p, "--normals", "geometry", "--count", "1", "--quiet", "--out", out], capsys)
     assert rc == 0, err
