@@ -31,7 +31,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 
 from .cli_report import _out, in_numbering, print_summary, write_json
 
-__all__ = ["main", "build_parser", "default_commands", "Command", "COMMANDS", "COMMAND_MODULES", "CLIError",
+__all__ = ["main", "build_parser", "default_commands", "Command", "COMMAND_MODULES", "CLIError",
            "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
            "add_output_arguments", "load_model", "contact_from_args", "tws_from_args", "write_json",
            "enable_x64_if"]
@@ -360,7 +360,7 @@ def _run_render(args: argparse.Namespace) -> int:
     return 0
 
 
-#: This module's subcommands (see :func:`default_commands`).
+#: This module's own subcommands (compute, render); :func:`default_commands` gives all of icr-jax's.
 COMMANDS = (
     Command(
         "compute", "independent contact regions of one grasp (print, --json, --png)", _configure_compute,

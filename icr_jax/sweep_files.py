@@ -239,6 +239,8 @@ class SweepResults(NamedTuple):
 
         rows = [(r, fields(r.condition)) for r in self.results]
         known = {k for _, f in rows for k in f} - {"kind"}
+        if "kind" in match:
+            raise InvalidOptionError("select takes contact_kind= or tws_kind=, not kind=")
         unknown = sorted(set(match) - known)
         if unknown:
             raise InvalidOptionError(f"no condition of this sweep has {', '.join(unknown)}; its fields: "

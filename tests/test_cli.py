@@ -331,3 +331,10 @@ def test_sweep_loads_with_the_normals_option(tmp_path, capsys, cup):
     assert rc == 0, err
     header = json.loads((out / "header.json").read_text())
     assert {d["normals"] for d in header["arguments"]["details"]} == {"geometry"}
+
+
+def test_bundled_cup_takes_the_normals_option(tmp_path, capsys):
+    j = tmp_path / "g.json"
+    rc, _, err = run_main(["compute", "cup", "--normals", "geometry", "--json", j, "--quiet"], capsys)
+    assert rc == 0, err
+    assert json.loads(j.read_text())["conditions"]["normals"] == "geometry"

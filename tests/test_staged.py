@@ -160,7 +160,7 @@ def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
 def test_interior_point_certificates_match_highs(dtype):
-    """Stage 4's solver on hard LPs of real cup zones (the pairs that no column, segment, row or
+    """Phase 4's solver on hard LPs of real cup zones (the pairs that no column, segment, row or
     two-row mix settles): every pass it certifies has HiGHS value <= the threshold, every fail
     a value above it, and it settles most of them (a broken iteration would settle none and
     only cost host time, which no decision test would notice)."""

@@ -429,3 +429,17 @@ def test_kernel_shapes_change_no_byte(tmp_path):
     assert _result_files(tmp_path / "ladder") == ref and _result_files(tmp_path / "wide") == ref
     t = json.loads((tmp_path / "wide" / "timing-00-000000.json").read_text())
     assert {"host_decisions", "lp_solves"} <= set(t["regions"][0])
+
+
+def test_select_on_conditions_with_different_fields():
+    # a field that only some contact models have matches those only; kind= is ambiguous
+    import types
+    conds = sweep.grid([icr.Frictionless(), icr.Frictional(0.5, 6), icr.SoftFinger(mu=0.5, edges=6, mu_t=0.2)],
+                       [icr.InsphereTWS(0.75)], ["primitive"])
+    res = sweep.SweepResults({}, [types.SimpleNamespace(condition=c.describe()) for c in conds], [])
+    assert [r.condition["contact"]["kind"] for r in res.select(mu=0.5)] == ["frictional", "soft_finger"]
+    assert [r.condition["contact"]["kind"] for r in res.select(mu_t=0.2)] == ["soft_finger"]
+    assert [r.condition["contact"]["kind"] for r in res.select(contact_kind="frictionless", scale=0.75)] == \
+        ["frictionless"]
+    with pytest.raises(icr.InvalidOptionError, match="contact_kind= or tws_kind="):
+        res.select(kind="frictional")
