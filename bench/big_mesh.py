@@ -12,6 +12,7 @@ connected growth, 4 fingers, grasps from ``icr.random_grasps(seed=0)``.
 Each size runs in its own subprocess, so its peak resident memory
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is its own; the peak is also recorded after
 every stage (mesh, object, wrench table, first compute_icr, ...) to show where memory goes.
+A warm ("again") time is the median of 3 calls.
 Sizes up to 200k vertices also run explore="all" (the dense pass over every vertex).
 
 Loading a file: the refined mesh is also written as a binary STL (a triangle soup: every face
@@ -29,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -103,9 +103,9 @@ def stl_load(mesh, stage) -> dict:
 
 def _stage_recorder(rec):
     """``stage(name, t0, **extra)``: record a stage's seconds since ``t0`` and the peak RSS so far in ``rec``."""
-    def stage(name, t0, **extra):
-        rec["stages"][name] = {"seconds": round(time.perf_counter() - t0, 3), "peak_rss_gib": round(peak_gib(), 3),
-                               **extra}
+    def stage(name, t0, seconds=None, **extra):
+        s = time.perf_counter() - t0 if seconds is None else seconds
+        rec["stages"][name] = {"seconds": round(s, 3), "peak_rss_gib": round(peak_gib(), 3), **extra}
     return stage
 
 
@@ -136,6 +136,19 @@ def _timing(r):
     return {k: round(v, 3) for k, v in r.timing_s.items()}
 
 
+def _again(call, stage, name, repeats=3):
+    """Run ``call`` (warm) ``repeats`` times; record the median seconds (one call varies by tens of
+    per cent on a shared VM) and every repeat.  Returns the last result."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        r = call()
+        times.append(time.perf_counter() - t0)
+    stage(name, 0.0, seconds=sorted(times)[repeats // 2], repeats_s=[round(t, 3) for t in times],
+          timing_s=_timing(r))
+    return r
+
+
 def _compute_stages(obj, grasps, contact, tws, batch_count, stage):
     """compute_icr and compute_icr_batch, each first (compiling) and again; their results."""
     import icr_jax as icr
@@ -143,18 +156,15 @@ def _compute_stages(obj, grasps, contact, tws, batch_count, stage):
     t0 = time.perf_counter()
     r1 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
     stage("compute_icr_first", t0, sizes=r1.sizes.tolist(), timing_s=_timing(r1))
-    t0 = time.perf_counter()
-    r2 = icr.compute_icr(obj, grasps[0], contact=contact, tws=tws)
-    stage("compute_icr_again", t0, timing_s=_timing(r2))
+    r2 = _again(lambda: icr.compute_icr(obj, grasps[0], contact=contact, tws=tws), stage, "compute_icr_again")
     assert [list(a) for a in r1.regions] == [list(a) for a in r2.regions]
 
     t0 = time.perf_counter()
     b = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
     stage("compute_icr_batch_first", t0, count=batch_count, sizes=b.sizes.tolist(), status=b.status.tolist(),
           timing_s=_timing(b))
-    t0 = time.perf_counter()
-    b2 = icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws)
-    stage("compute_icr_batch_again", t0, timing_s=_timing(b2))
+    b2 = _again(lambda: icr.compute_icr_batch(obj, grasps[1:], contact=contact, tws=tws), stage,
+                "compute_icr_batch_again")
     assert (b.masks == b2.masks).all()
     # the batch agrees with single-grasp calls
     one = icr.compute_icr(obj, grasps[1], contact=contact, tws=tws)
@@ -217,6 +227,8 @@ def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
 
 
 def main(argv=None) -> int:
+    from provenance import library_state, machine_info
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--batch", type=int, default=4, help="grasps in the compute_icr_batch call (default 4)")
@@ -263,8 +275,8 @@ def main(argv=None) -> int:
         "conditions": {"contact": "Frictional(mu=0.5, edges=8, centre)", "tws": "InsphereTWS(0.75)",
                        "test": "primitive", "explore": "connected", "fingers": 4, "seed": 0,
                        "batch": a.batch, "dtype": "float32 (default)"},
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform(),
-                    "load_average_1min": round(os.getloadavg()[0], 2)},
+        "machine": dict(machine_info(), load_average_1min=round(os.getloadavg()[0], 2)),
+        "library": library_state(),
         "limit_gib": LIMIT_GIB,
         "runs": runs,
     }
