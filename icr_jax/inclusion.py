@@ -28,6 +28,7 @@ from jax import lax
 
 from .decision import (LP_THRESHOLD, TESTS, band_for, column_passes, thresholds, vertex_decided,
                        vertex_passes, zone_fails, zone_passes)
+from .errors import InvalidOptionError
 from .inclusion_host import decide_host, lp_value, primitive_host  # noqa: F401  (re-exported)
 from .inclusion_lp import EXACT as _EXACT
 from .inclusion_lp import LP_ITERATIONS, _lp_pairs, _lp_zone, lp_interior_point
@@ -115,7 +116,7 @@ def decide_lanes(test: str, A, e, Wc, band, open_capacity: int = 16, key_rows: i
             A = jnp.swapaxes(AT, 2, 3)
         return decide_lanes_dense(test, A, e, Wc, band)
     if test not in TESTS:
-        raise ValueError(f"unknown test {test!r}")
+        raise InvalidOptionError(f"unknown test {test!r}")
     lp = test == "lp"
     if zones is None:
         zones = lane_zones(jnp.swapaxes(A, 2, 3) if AT is None else AT, e, key_rows)
@@ -285,7 +286,7 @@ def decide_lanes_dense(test: str, A, e, Wc, band, open_capacity: int = 32):
             return _lp_zone(G, band, open_capacity)
         if test == "roa":
             return G.max(axis=-1), None
-        raise ValueError(f"unknown test {test!r}")
+        raise InvalidOptionError(f"unknown test {test!r}")
 
     f1, f2 = lax.map(zone, (jnp.moveaxis(A, 1, 0), jnp.moveaxis(e, 1, 0)))   # (Z, L, C[, M])
     if test != "roa":

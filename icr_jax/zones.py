@@ -17,6 +17,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+from .errors import CapacityError, InvalidOptionError
 from .gws import GraspWrenchSpace
 
 __all__ = ["SearchZones", "ZoneTable", "search_zones", "zone_table", "table_rows", "bucket", "rows_needed", "PAD"]
@@ -58,7 +59,7 @@ class SearchZones(NamedTuple):
         if R >= self.facets.shape[2]:      # nothing to trim (rows <= capacity): no scan needed
             return self
         if R < self.rows:
-            raise ValueError(f"zones need {self.rows} rows, cannot trim to {R}")
+            raise CapacityError(f"zones need {self.rows} rows, cannot trim to {R}")
         return self._replace(facets=self.facets[:, :, :R])
 
     def _tables(self, dtype):
@@ -168,7 +169,7 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype, out: Optional[ZoneTable
         out = ZoneTable(host_buffer((F, Z, R), np.int32, -1), host_buffer(F, np.int32, 0),
                         host_buffer((H, K), dtype, 0), host_buffer(H, dtype, PAD))
     elif out.facets.shape != (F, Z, R) or out.normals.shape != (H, K) or out.normals.dtype != np.dtype(dtype):
-        raise ValueError("zone_table: out has other shapes or dtype")
+        raise InvalidOptionError("zone_table: out has other shapes or dtype")
     facets, base, normals, offsets = out
     normals[pad] = 0
     offsets[pad] = PAD
@@ -179,7 +180,7 @@ def zone_table(zone_list, F: int, Z: int, R: int, dtype, out: Optional[ZoneTable
         if h0 + h > pad or f0 + n > F or zc > Z or rc > R:
             # cannot happen for whole grasps of capacity (Z, R) (table_rows); checked so that a
             # misuse fails loudly instead of mixing zones
-            raise ValueError(f"zone_table: zones do not fit {F} problems of capacity ({Z}, {R})")
+            raise CapacityError(f"zone_table: zones do not fit {F} problems of capacity ({Z}, {R})")
         normals[h0:h0 + h] = z.normals
         offsets[h0:h0 + h] = z.offsets
         if zc < Z or rc < R:
@@ -342,7 +343,7 @@ def search_zones(gws: GraspWrenchSpace, eps: np.ndarray, n_fingers: int,
     else:
         Z, R = capacity
         if zmax > Z or rmax > R:
-            raise ValueError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
+            raise CapacityError(f"zones need capacity ({zmax}, {rmax}), got ({Z}, {R})")
     # each finger's zones: its hull vertices' facet counts, left-packed into Z slots
     zrun = np.zeros((n_fingers, Z), np.int64)
     zrun[np.arange(Z) < count[:, None]] = runs[is_vert]

@@ -255,7 +255,7 @@ def test_table_rows_bound_is_the_zone_row_count(n_fingers, edges):
 def test_zone_table_rejects_zones_that_do_not_fit(cup):
     from icr_jax import zones as zmod
     preps, *_, Z, R = _problems(cup, 2, 4)
-    with pytest.raises(ValueError, match="do not fit"):
+    with pytest.raises(icr.CapacityError, match="do not fit"):
         zmod.zone_table([p.zones for p in preps], 4, Z, R, np.float32)      # 8 problems into 4
-    with pytest.raises(ValueError, match="do not fit"):
+    with pytest.raises(icr.CapacityError, match="do not fit"):
         zmod.zone_table([p.zones for p in preps], 8, Z, R // 2, np.float32)  # rows too few

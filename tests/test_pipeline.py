@@ -63,7 +63,7 @@ def test_search_zones_equal_the_per_pair_construction(model, L, centre, N):
         zc = zmod.search_zones(h, e, N, capacity=(z.capacity[0], z.capacity[1] + 32))
         np.testing.assert_array_equal(zc.facets[:, :, :z.capacity[1]], z.facets)
         assert np.all(zc.facets[:, :, z.capacity[1]:] == -1)
-    with pytest.raises(ValueError, match="capacity"):
+    with pytest.raises(icr.CapacityError, match="capacity"):
         zmod.search_zones(h, e, N, capacity=(z.capacity[0], 1))
 
 
@@ -99,7 +99,7 @@ def test_zone_table_reused_buffers_match_a_fresh_table():
         np.testing.assert_array_equal(reused.normals[used], fresh.normals[used])
         np.testing.assert_array_equal(reused.offsets[used], fresh.offsets[used])
         assert reused.offsets[-1] == zmod.PAD and not reused.normals[-1].any()
-    with pytest.raises(ValueError, match="out"):
+    with pytest.raises(icr.InvalidOptionError, match="out"):
         zmod.zone_table(zs[:1], F, Z, R + 32, np.float32, out=first)
 
 
