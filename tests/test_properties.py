@@ -10,7 +10,6 @@ Grasps are drawn by the reference's own sampler (tests/reference.py) from hypoth
 """
 from __future__ import annotations
 
-import inspect
 import json
 import os
 import subprocess
@@ -57,9 +56,14 @@ def _tws_desc(kind, model, center, desc, grasp, rng):
     return ("discrete", tuple(tuple(float(x) for x in t) for t in T))
 
 
+# zones padded to one capacity (which changes no region), so that examples with different hulls
+# share kernel shapes with each other and with test_vs_reference.py
+ROWS = 384
+
+
 def _icr(model, center, desc, grasp, tws, test, explore, **kw):
     res = icr.compute_icr(icr_obj(model, center), grasp, contact=icr_contact(desc), tws=icr_tws(tws),
-                          test=test, explore=explore, **kw)
+                          test=test, explore=explore, min_zone_rows=ROWS, **kw)
     assert res.status == icr.Status.OK
     return res
 
@@ -172,7 +176,7 @@ out = []
 for c in json.load(sys.stdin):
     obj = icr.load_object(c["path"], center=c["center"])
     r = icr.compute_icr(obj, c["grasp"], contact=contact(c["contact"]), tws=tws(c["tws"]),
-                        test=c["test"], explore=c["explore"])
+                        test=c["test"], explore=c["explore"], min_zone_rows=c["rows"])
     out.append({"regions": [[int(x) for x in a] for a in r.regions], "dtype": r.conditions["dtype"],
                 "host_decisions": int(r.host_decisions)})
 print("RESULT" + json.dumps(out))
@@ -204,8 +208,6 @@ def _tag(c):
 @pytest.mark.slow
 def test_device_float64_matches_float32(shared):
     """compute_icr(dtype="float64") (x64 is on in the test process) gives the default float32 regions."""
-    if "dtype" not in inspect.signature(icr.compute_icr).parameters:
-        pytest.skip("compute_icr has no dtype option: the float32 path is tested by the subprocess test")
     for c in _f32_cases():
         r32 = _icr(*_args(c))
         r64 = _icr(*_args(c), dtype="float64")
@@ -219,7 +221,7 @@ def test_x64_disabled_matches_enabled(shared):
     """A user without jax_enable_x64 (a subprocess with JAX_ENABLE_X64=0, checked to compute in
     float32) gets the same regions as this float64-enabled session."""
     cs = _f32_cases()[:3]
-    payload = [dict(c, path=str(shared / "models" / f"{c['model']}.obj")) for c in cs]
+    payload = [dict(c, path=str(shared / "models" / f"{c['model']}.obj"), rows=ROWS) for c in cs]
     env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu", ICR_SHARED=str(shared_path()),
                PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     p = subprocess.run([sys.executable, "-c", _CHILD], input=json.dumps(payload), capture_output=True, text=True,
