@@ -62,7 +62,8 @@ class CapacityError(ICRError):
     """A kernel capacity the caller fixed is too small for a grasp.
 
     Raised when a growth queue overflows at ``Method.max_queue_capacity`` (below that bound the
-    engine re-allocates a larger queue and reruns, as an overflow flag asks it to)."""
+    engine re-allocates a larger queue and reruns, as an overflow flag asks it to), and when a
+    grasp's zones do not fit a zone capacity given to ``kernels.prepare`` or ``zones``."""
 
 
 class InvalidOptionError(ICRError):
