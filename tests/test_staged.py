@@ -28,7 +28,9 @@ from conftest import icr_obj
 SETTINGS = dict(derandomize=True, deadline=None, database=None, print_blob=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 TWS = icr.InsphereTWS(0.75)
-DTYPES = (jnp.float32, jnp.float64)
+# the device default (float32) in the quick suite, float64 in the full one (the quick suite's float64
+# device case is test_staged_equals_dense_on_cup_zones)
+DTYPE_PARAMS = [pytest.param(jnp.float32, id="f32"), pytest.param(jnp.float64, id="f64", marks=pytest.mark.slow)]
 
 
 @partial(jax.jit, static_argnames=("test", "open_capacity", "key_rows"))
@@ -122,7 +124,7 @@ def _cup_args(mu, dtype, wide=False):
     return (jnp.asarray(A), jnp.asarray(e), Wd[jnp.asarray(cands)], jnp.asarray(band, dtype)), truth
 
 
-@pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64], ids=["f32", "f64"])   # both quick: one float64 device case
 @pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_equals_dense_on_cup_zones(test, dtype):
     """Zones of 512 rows: phase 1 sees KEY_ROWS of them, phase 2 the rest; groups of 4 pairs."""
@@ -145,7 +147,7 @@ def test_staged_equals_dense_on_cup_zones(test, dtype):
 # iterates: certify() must reject non-finite iterates, or they certify false passes.
 
 
-@pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
+@pytest.mark.parametrize("dtype", DTYPE_PARAMS)
 @pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
     """A wide band leaves many candidates undecided, the padded sentinel candidate (wrench 0,
@@ -158,7 +160,7 @@ def test_staged_sound_with_wide_band_on_cup_zones(test, dtype):
         assert not np.asarray(staged[1]).all()
 
 
-@pytest.mark.parametrize("dtype", DTYPES, ids=["f32", "f64"])
+@pytest.mark.parametrize("dtype", DTYPE_PARAMS)
 def test_interior_point_certificates_match_highs(dtype):
     """Phase 4's solver on hard LPs of real cup zones (the pairs that no column, segment, row or
     two-row mix settles): every pass it certifies has HiGHS value <= the threshold, every fail
@@ -266,7 +268,7 @@ def _hand_made_zones(test):
     return A, e, W, want
 
 
-@pytest.mark.parametrize("key_rows", [2, R_])
+@pytest.mark.parametrize("key_rows", [2, pytest.param(R_, marks=pytest.mark.slow)])   # 2: phase 2 has rows to test
 @pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 def test_staged_hand_made_zones(test, key_rows):
     """A column violating every key row does not fail a zone that another column, or a mix of
