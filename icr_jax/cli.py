@@ -365,10 +365,10 @@ COMMANDS = (
     Command(
         "compute", "independent contact regions of one grasp (print, --json, --png)", _configure_compute,
         _run_compute,
-        description="Compute the independent contact regions of one grasp on a mesh: one region of vertex ids "
-                "per finger such that any choice of one vertex per region is still a force-closure grasp "
-                "that resists the task wrench space. Prints the regions; --json saves them, --png draws "
-                "them. Example: icr-jax compute cup --json out/cup.json --png out/cup.png"),
+        description="Compute the independent contact regions of one grasp on a mesh: one region of vertex "
+                    "ids per finger such that any choice of one vertex per region is still a force-closure "
+                    "grasp that resists the task wrench space. Prints the regions; --json saves them, --png "
+                    "draws them. Example: icr-jax compute cup --json out/cup.json --png out/cup.png"),
     Command(
         "render", "draw a saved result (from compute --json) into a PNG", _configure_render, _run_render,
         description="Draw the regions of a result saved by 'icr-jax compute --json' on its mesh. Example: "

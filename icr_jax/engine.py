@@ -278,7 +278,8 @@ class Engine:
 
     def _drive(self, runner, stream, device, B: int, throw: bool, t0: float, batch_size: int):
         """Prepare the grasps from ``stream`` and hand each OK one to the schedule (calls of
-        ``batch_size`` grasps) as it comes; wait for every kernel call.  Returns (preps, (masks, sizes, host, lp), schedule, hull s)."""
+        ``batch_size`` grasps) as it comes; wait for every kernel call.
+        Returns (preps, (masks, sizes, host, lp), schedule, hull s)."""
         N, S = runner.N, runner.S
         out = (np.zeros((B, N, S), bool), np.zeros((B, N), np.int64), np.zeros(B, np.int64),
                np.zeros(B, np.int64))
