@@ -71,7 +71,7 @@ def test_100k_vertices_bounded_memory():
     # 3 grasps, one call of 4 rather than of batch_size 64: padding would carry 64 x 4 x 100k
     # entries per (problem, vertex) array (schedule.group_batch_size)
     assert res["calls"] == [4], res["calls"]
-    # measured 0.7 GiB (bench/results/big_mesh.json; 3.1 GiB at 1M): 3 GiB catches a blow-up
+    # measured 0.6 GiB (bench/results/big_mesh.json; 2.1 GiB at 1M): 3 GiB catches a blow-up
     # (e.g. an (F, S) array per batch x S, or a dense pass) long before the 8 GiB budget
     assert res["peak_gib"] < 3.0, res
 

@@ -16,10 +16,10 @@ from icr_jax import cli, data
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_main(argv, capsys):
+def run_main(argv, capsys, commands=None):
     """(exit status, stdout, stderr) of cli.main in this process (argparse's SystemExit caught)."""
     try:
-        rc = cli.main([str(a) for a in argv])
+        rc = cli.main([str(a) for a in argv], commands=commands)
     except SystemExit as exc:
         rc = exc.code
     out = capsys.readouterr()
@@ -221,20 +221,14 @@ def test_a_program_adds_its_own_command(capsys):
         return 0
 
     mine = cli.default_commands() + (cli.Command("hello_test", "a test command", configure, run),)
-    try:
-        rc = cli.main(["hello_test", "--n", "5"], commands=mine)
-    except SystemExit as exc:
-        rc = exc.code
-    out = capsys.readouterr().out
+    rc, out, err = run_main(["hello_test", "--n", "5"], capsys, commands=mine)
     assert rc == 0 and calls == [5] and "hello 5" in out
-    with pytest.raises(SystemExit):
-        cli.main(["--help"], commands=mine)
-    assert "hello_test" in capsys.readouterr().out
+    rc, out, err = run_main(["--help"], capsys, commands=mine)
+    assert rc == 0 and "hello_test" in out
     # the default set is icr-jax's own, unchanged by the call above
     assert [c.name for c in cli.default_commands()] == ["compute", "render", "sweep"]
-    with pytest.raises(SystemExit):
-        cli.main(["hello_test"])
-    assert "invalid choice" in capsys.readouterr().err
+    rc, out, err = run_main(["hello_test"], capsys)
+    assert rc == 2 and "invalid choice" in err
 
 
 @pytest.mark.slow
