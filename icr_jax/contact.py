@@ -22,7 +22,7 @@ from typing import Union
 
 import numpy as np
 
-from .errors import InvalidContactError
+from .errors import InvalidContactError, check_int
 
 __all__ = ["Frictionless", "Frictional", "SoftFinger", "ContactModel"]
 
@@ -100,11 +100,8 @@ class Frictional:
     def __post_init__(self):
         _set(self, "mu", _check_mu("mu", self.mu))
         _set(self, "force", _check_force(self.force))
-        e = self.edges
-        if isinstance(e, (bool, np.bool_)) or not isinstance(e, (int, np.integer)) or not 2 <= e <= MAX_EDGES:
-            raise InvalidContactError(f"edges must be an integer in 2..{MAX_EDGES} (>= 3 for a 3-D "
-                                      f"object), got {e!r}")
-        _set(self, "edges", int(e))
+        _set(self, "edges", check_int("edges", self.edges, 2, MAX_EDGES, InvalidContactError,
+                                      " (>= 3 for a 3-D object)"))
         if not isinstance(self.centre_wrench, (bool, np.bool_)):
             raise InvalidContactError(f"centre_wrench must be True or False, got {self.centre_wrench!r}")
         _set(self, "centre_wrench", bool(self.centre_wrench))

@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from .contact import ContactModel
-from .errors import CapacityError, InvalidOptionError
+from .errors import CapacityError, InvalidOptionError, check_int
 from .icr import (check_grasp, check_options, conditions, default_contact, default_tws, device_tables,
                   float_dtype, raise_for)
 from .method import DEFAULT_BATCH_SIZE, Method
@@ -335,9 +335,7 @@ class EngineCache:
     """
 
     def __init__(self, maxsize: int = 8, buffer_bytes: int = 128 << 20):
-        if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
-            raise InvalidOptionError(f"maxsize must be an integer >= 1, got {maxsize!r}")
-        self.maxsize = maxsize
+        self.maxsize = check_int("maxsize", maxsize, 1)
         self.buffers = BufferCache(buffer_bytes)
         self._entries: list = []      # (weakref to the object, contact, method, engine), oldest first
         self._lock = threading.Lock()

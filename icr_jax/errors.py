@@ -8,6 +8,9 @@ the matching error for eager use.
 """
 from __future__ import annotations
 
+import numbers
+from typing import Optional
+
 
 class ICRError(ValueError):
     """Base class of every error icr_jax raises on bad input or impossible tasks."""
@@ -72,6 +75,18 @@ class InvalidOptionError(ICRError):
 
 class SweepError(ICRError):
     """A sweep folder holds a sweep with other arguments, or files that cannot be read (icr_jax.sweep)."""
+
+
+def check_int(name: str, value, lo: int, hi: Optional[int] = None, error: type = None, hint: str = "") -> int:
+    """``value`` as an int, or ``error`` (default InvalidOptionError) naming ``name`` unless it is
+    an integer in lo..hi (``hi`` None: no upper bound); ``hint`` is added to the message.  The one integer-argument rule: bools are
+    refused (``True`` is an int to Python, never a count to a user), numpy integers accepted."""
+    ok = (not isinstance(value, bool) and isinstance(value, numbers.Integral)
+          and value >= lo and (hi is None or value <= hi))
+    if not ok:
+        bound = f">= {lo}" if hi is None else f"in {lo}..{hi}"
+        raise (error or InvalidOptionError)(f"{name} must be an integer {bound}{hint}, got {value!r}")
+    return int(value)
 
 
 def error_for(status, message: str, insphere_radius: float = float("nan"), worst_facet: int = -1,

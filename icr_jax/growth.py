@@ -27,7 +27,6 @@ vertices, all decided, and is exact.  Callers do up to two pessimistic runs, the
 """
 from __future__ import annotations
 
-import numbers
 from functools import partial
 from typing import NamedTuple
 
@@ -35,7 +34,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .errors import InvalidOptionError
+from .errors import InvalidOptionError, check_int
 from .inclusion import LaneZones, decide, decide_lanes, lane_zones
 from .zones import PAD, ZoneTable
 
@@ -131,9 +130,7 @@ def grow_many(W, nbr, seeds, A, e, overrides, band, *, test, lanes, queue_capaci
       GrowthRun with member/undecided (F, S) and overflow (F,).
     """
     for name, v in (("lanes", lanes), ("queue_capacity", queue_capacity), ("chunk", chunk)):
-        # a zero chunk would never advance a queue (a hang); zero lanes would grow nothing
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-            raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
+        check_int(name, v, 1)   # a zero chunk would never advance a queue (a hang); zero lanes grow nothing
     if isinstance(A, ZoneTable):
         if e is not None:
             raise InvalidOptionError("with a ZoneTable, e must be None (the table holds the offsets)")

@@ -17,7 +17,6 @@ the buffers it updates).
 """
 from __future__ import annotations
 
-import numbers
 from functools import partial
 from typing import NamedTuple
 
@@ -26,7 +25,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .decision import column_may_pass, column_passes, thresholds
-from .errors import InvalidOptionError
+from .errors import check_int
 from .growth import UNKNOWN, GrowthRun, _no_problems, _table_ids, _verdict
 from .zones import ZoneTable
 
@@ -50,8 +49,7 @@ def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=Tru
       GrowthRun with member/undecided (F, S), overflow (F,), steps = vertices tested.
     """
     for name, v in (("queue_capacity", queue_capacity), ("key_rows", key_rows), ("row_chunk", row_chunk)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-            raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
+        check_int(name, v, 1)
     if seeds.shape[0] == 0:
         return _no_problems(W)
     table = ZoneTable(*(jnp.asarray(x) for x in table))

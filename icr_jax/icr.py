@@ -113,6 +113,14 @@ def hull_failed(grasp: np.ndarray, exc: HullError, seconds: float) -> PreparedGr
     return PreparedGrasp(grasp, Status.HULL_FAILED, str(exc), None, None, None, math.nan, seconds)
 
 
+def worst_facet(eps: np.ndarray, b: np.ndarray) -> tuple:
+    """(h, eps_h - b_h) of the facet the TWS crosses most, from eps and b (H,): the one rule for
+    the not-contained message and the TWSNotContainedError attributes."""
+    viol = eps - b
+    h = int(np.argmax(viol))
+    return h, float(viol[h])
+
+
 def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
                   capacity: Optional[tuple] = None, gws: Optional[GraspWrenchSpace] = None) -> PreparedGrasp:
     """Qhull, eps and search zones of one grasp; never raises for a grasp-specific failure.
@@ -133,12 +141,11 @@ def prepare_grasp(W64: np.ndarray, grasp: np.ndarray, tws: TaskWrenchSpace,
         return PreparedGrasp(grasp, Status.NOT_FORCE_CLOSURE, msg, gws, None, None, math.nan,
                              time.perf_counter() - t0)
     eps = epsilon(tws, gws.A, gws.b)
-    viol = eps - gws.b
     r = radius(tws, gws.b)
-    if viol.max() > 0:
-        h = int(np.argmax(viol))
+    h, violation = worst_facet(eps, gws.b)
+    if violation > 0:
         msg = (f"the task wrench space is not inside the grasp wrench space of {grasp.tolist()}: facet {h} "
-               f"(b = {gws.b[h]:.6g}) is crossed by {viol[h]:.6g} (TWS reaches {eps[h]:.6g}; GWS insphere "
+               f"(b = {gws.b[h]:.6g}) is crossed by {violation:.6g} (TWS reaches {eps[h]:.6g}; GWS insphere "
                f"radius {gws.insphere_radius:.6g})")
         return PreparedGrasp(grasp, Status.TWS_NOT_CONTAINED, msg, gws, eps, None, r,
                              time.perf_counter() - t0)
@@ -154,9 +161,7 @@ def raise_for(prep: PreparedGrasp):
     if prep.gws is not None:
         kw["insphere_radius"] = prep.gws.insphere_radius
         if prep.status == Status.TWS_NOT_CONTAINED:
-            viol = prep.eps - prep.gws.b
-            kw["worst_facet"] = int(np.argmax(viol))
-            kw["violation"] = float(viol[kw["worst_facet"]])
+            kw["worst_facet"], kw["violation"] = worst_facet(prep.eps, prep.gws.b)
     raise error_for(prep.status, prep.message, **kw)
 
 

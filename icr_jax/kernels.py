@@ -35,7 +35,7 @@ import numpy as np
 from . import growth as _growth
 from .batch import BatchResult
 from .contact import ContactModel
-from .errors import CapacityError, InvalidGraspError, InvalidOptionError
+from .errors import CapacityError, InvalidGraspError, InvalidOptionError, check_int
 from .gws import QHULL_ATTEMPTS
 from .icr import (check_grasp, check_options, conditions, decision_band, default_contact, default_tws,
                   device_tables, float_dtype, prepare_grasp, resolve_on_host)
@@ -194,8 +194,7 @@ def _capacity(obj: GraspObject, preps, capacity) -> Capacity:
     if not isinstance(capacity, Capacity):
         raise InvalidOptionError(f"capacity must be a kernels.Capacity, got {capacity!r}")
     for name, v in zip(Capacity._fields, capacity):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InvalidOptionError(f"capacity.{name} must be an integer >= 1, got {v!r}")
+        check_int(f"capacity.{name}", v, 1)
     short = [f"{n} {need_v} > {v}" for n, need_v, v in zip(Capacity._fields[:3], need, capacity) if need_v > v]
     if short:
         raise CapacityError(f"these grasps need {need._replace(queue=capacity.queue)}, more than {capacity} "

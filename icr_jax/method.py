@@ -7,10 +7,9 @@ problem itself (contact model, TWS, test, exploration, dtype) stays in the main 
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from typing import NamedTuple, Optional
 
-from .errors import InvalidOptionError
+from .errors import InvalidOptionError, check_int
 from .xla_flags import native_loops
 
 __all__ = ["Method", "KERNELS", "STRATEGIES"]
@@ -24,10 +23,8 @@ DEFAULT_BATCH_SIZE = 64
 
 
 def _positive(name: str, v, allow_none: bool = False) -> None:
-    if v is None and allow_none:
-        return
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-        raise InvalidOptionError(f"{name} must be an integer >= 1, got {v!r}")
+    if not (v is None and allow_none):
+        check_int(name, v, 1)
 
 
 class Plan(NamedTuple):

@@ -16,7 +16,7 @@ from typing import Optional, Union
 
 import numpy as np
 
-from .errors import InvalidMeshError
+from .errors import InvalidMeshError, check_int
 from .mesh import GraspObject, _build
 
 __all__ = ["planar_object", "ellipse", "polygon_centroid"]
@@ -80,8 +80,7 @@ def ellipse(a: float = 2.0, b: float = 1.0, n: int = 60) -> GraspObject:
     if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in (a, b)) or \
             not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
         raise InvalidMeshError(f"ellipse semi-axes must be finite and > 0, got a={a!r}, b={b!r}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
-        raise InvalidMeshError(f"n must be an integer >= 3, got {n!r}")
+    n = check_int("n", n, 3, error=InvalidMeshError)
     t = 2.0 * np.pi * np.arange(n) / n
     pts = np.stack([a * np.cos(t), b * np.sin(t)], axis=1)
     nrm = -np.stack([b * np.cos(t), a * np.sin(t)], axis=1)

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 
 from .contact import ContactModel
-from .errors import HullError, InvalidGraspError, InvalidMeshError, InvalidOptionError
+from .errors import HullError, InvalidGraspError, InvalidMeshError, InvalidOptionError, check_int
 from .gws import grasp_wrench_space
 from .icr import PreparedGrasp, check_grasp, hull_failed, prepare_grasp
 from .mesh import GraspObject
@@ -213,10 +213,7 @@ def prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWre
 
 def host_threads(threads) -> int:
     """The host thread count asked for (validated), or the CPUs available, at most 8."""
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
-                                or threads < 1):
-        raise InvalidOptionError(f"threads must be an integer >= 1, got {threads!r}")
-    return int(threads) if threads else min(8, cpu_count())
+    return check_int("threads", threads, 1) if threads is not None else min(8, cpu_count())
 
 
 def cpu_count() -> int:

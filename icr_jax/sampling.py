@@ -18,7 +18,7 @@ from typing import Optional, Union
 import numpy as np
 
 from .contact import ContactModel
-from .errors import HullError, ICRError, InvalidGraspError, InvalidOptionError
+from .errors import HullError, ICRError, InvalidGraspError, InvalidOptionError, check_int
 from .gws import grasp_wrench_space, separated_from_origin
 from .icr import check_grasp, check_options, default_contact, default_tws
 from .mesh import GraspObject
@@ -44,17 +44,12 @@ def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory):
     check_options(contact, tws if tws is not None else default_tws(), "primitive", "connected", "auto", obj)
     if not isinstance(obj, GraspObject):
         check_grasp(obj, ())  # raises InvalidMeshError naming the type
-    if not isinstance(seed, np.random.SeedSequence) and (
-            isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0):
-        raise InvalidOptionError(f"seed must be an integer >= 0 or a numpy.random.SeedSequence, got {seed!r}")
-    S = obj.num_points
-    if not (isinstance(n_fingers, (int, np.integer)) and 1 <= n_fingers <= S):
-        raise InvalidGraspError(f"n_fingers must be an integer in 1..{S}, got {n_fingers!r}")
-    if not (isinstance(count, (int, np.integer)) and count >= 0):
-        raise InvalidGraspError(f"count must be an integer >= 0, got {count!r}")
-    if hull_memory is not None and (isinstance(hull_memory, bool) or not isinstance(hull_memory, (int, np.integer))
-                                    or hull_memory < 0):
-        raise InvalidOptionError(f"hull_memory must be an integer >= 0 (bytes) or None, got {hull_memory!r}")
+    if not isinstance(seed, np.random.SeedSequence):
+        check_int("seed", seed, 0, hint=" or a numpy.random.SeedSequence")
+    check_int("n_fingers", n_fingers, 1, obj.num_points, InvalidGraspError)
+    check_int("count", count, 0, error=InvalidGraspError)
+    if hull_memory is not None:
+        check_int("hull_memory", hull_memory, 0, hint=" (bytes) or None")
 
 
 def _check_wrenches(obj, contact, W) -> np.ndarray:

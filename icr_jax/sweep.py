@@ -42,7 +42,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 import numpy as np
 
 from .contact import ContactModel
-from .errors import InvalidMeshError, InvalidOptionError, SweepError
+from .errors import InvalidMeshError, InvalidOptionError, SweepError, check_int
 from .mesh import GraspObject
 from .result import Status
 from .sweep_files import (FORMAT, HEADER, OLD_FORMATS, SUMMARY, SweepResult, SweepResults, atomic_write,
@@ -188,7 +188,7 @@ class ChunkRunner:
         self.sweep_id = sweep_id(arguments)
         self._threads = thread_count(batch_kwargs.get("threads"))
         # chunks whose regions run_all computes at once: two where there are two host threads
-        self.parallel = min(2, self._threads) if parallel is None else _check_int("parallel", parallel, 1)
+        self.parallel = min(2, self._threads) if parallel is None else check_int("parallel", parallel, 1)
         self._pool = None
         self._wrenches = {}   # contact model -> wrench_table(obj, contact), for the draws
 
@@ -316,12 +316,6 @@ def _finished(running: dict, return_when, raise_first: bool = True):
 
 # ----------------------------------------------------------------------------- the sweep
 
-def _check_int(name, v, lo):
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise InvalidOptionError(f"{name} must be an integer >= {lo}, got {v!r}")
-    return int(v)
-
-
 def _conditions(obj, conditions, contact, tws, test, explore) -> list:
     from .icr import check_options, default_contact, default_tws
     if conditions is None:
@@ -441,10 +435,10 @@ def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtyp
     """The sweep's arguments record (:func:`sweep_arguments`) after checking the integers."""
     from .icr import float_dtype
 
-    count = _check_int("count", count, 1)
-    n_fingers = _check_int("n_fingers", n_fingers, 1)
-    seed = _check_int("seed", seed, 0)
-    chunk_size = _check_int("chunk_size", chunk_size, 1)
+    count = check_int("count", count, 1)
+    n_fingers = check_int("n_fingers", n_fingers, 1)
+    seed = check_int("seed", seed, 0)
+    chunk_size = check_int("chunk_size", chunk_size, 1)
     return sweep_arguments(obj, conditions, count, n_fingers, seed, chunk_size, float_dtype(dtype).name)
 
 

@@ -23,7 +23,7 @@ from typing import Optional, Union
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from .errors import InvalidTaskError
+from .errors import InvalidTaskError, check_int
 from .mesh import GraspObject
 from .tws import DiscreteTWS
 
@@ -198,8 +198,7 @@ def minkowski_tws(*tasks, max_wrenches: int = DEFAULT_MAX_WRENCHES, reduce: Unio
     """
     if not tasks:
         raise InvalidTaskError("minkowski_tws needs at least one task")
-    if isinstance(max_wrenches, bool) or not isinstance(max_wrenches, (int, np.integer)) or max_wrenches < 1:
-        raise InvalidTaskError(f"max_wrenches must be a positive integer, got {max_wrenches!r}")
+    max_wrenches = check_int("max_wrenches", max_wrenches, 1, error=InvalidTaskError)
     ws = [_as_wrenches(t, i) for i, t in enumerate(tasks)]
     K = ws[0].shape[1]
     for i, w in enumerate(ws):

@@ -501,6 +501,9 @@ def test_batch_call_errors(cup, grasps, kw, cls, needles):
     (dict(count=1.5), icr.InvalidGraspError, ["count", "1.5"]),
     (dict(n_fingers=0), icr.InvalidGraspError, ["n_fingers", "0"]),
     (dict(n_fingers=10 ** 6), icr.InvalidGraspError, ["n_fingers", "1000000"]),
+    (dict(n_fingers=True), icr.InvalidGraspError, ["n_fingers", "True"]),   # a bool is not a count
+    (dict(count=np.bool_(True)), icr.InvalidGraspError, ["count", "True"]),
+    (dict(hull_memory=True), icr.InvalidOptionError, ["hull_memory", "True"]),
     (dict(seed="x"), icr.InvalidOptionError, ["seed", "'x'"]),
     (dict(seed=-1), icr.InvalidOptionError, ["seed", "-1"]),
     (dict(seed=1.5), icr.InvalidOptionError, ["seed", "1.5"]),
@@ -510,6 +513,24 @@ def test_batch_call_errors(cup, grasps, kw, cls, needles):
 ])
 def test_random_grasps_errors(cup, kw, cls, needles):
     raises(cls, lambda: icr.random_grasps(cup, **kw), *needles)
+
+
+@pytest.mark.parametrize("make, cls, needles", [
+    (lambda: icr.Frictional(mu=0.5, edges=True), icr.InvalidContactError, ["edges", "2..", "True"]),
+    (lambda: icr.Frictional(mu=0.5, edges=6.0), icr.InvalidContactError, ["edges", "6.0"]),
+    (lambda: icr.Method(batch_size=np.bool_(True)), icr.InvalidOptionError, ["batch_size", "True"]),
+    (lambda: icr.Method(lanes=2.0), icr.InvalidOptionError, ["lanes", "2.0"]),
+    (lambda: icr.ellipse(2.0, 1.0, n=2), icr.InvalidMeshError, ["n", ">= 3", "2"]),
+    (lambda: icr.EngineCache(maxsize=0), icr.InvalidOptionError, ["maxsize", "0"]),
+])
+def test_integer_arguments_refuse_bools_floats_and_small_values(make, cls, needles):
+    raises(cls, make, *needles)
+
+
+def test_integer_arguments_accept_numpy_integers():
+    c = icr.Frictional(mu=0.5, edges=np.int64(6))
+    assert c.edges == 6 and type(c.edges) is int
+    assert icr.random_grasps(data.cup(), n_fingers=np.int32(4), count=np.int64(1)).shape == (1, 4)
 
 
 def test_random_grasps_bad_object():
