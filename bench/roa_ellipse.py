@@ -33,11 +33,15 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
+
+from provenance import library_state, machine_info  # noqa: E402
 
 icr.use_native_loops()  # before any JAX computation
 from icr_jax.tws import epsilon  # noqa: E402
@@ -48,7 +52,7 @@ GRASP = [8, 22, 38, 52]
 TWS_RADIUS = 1e-3
 MUS = [round(0.10 + 0.01 * k, 2) for k in range(51)]   # 0.10 .. 0.60
 TESTS = ("primitive", "lp", "roa")
-OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "roa_ellipse.json")
+OUT = os.path.join(HERE, "results", "roa_ellipse.json")
 
 
 def contact(mu: float) -> icr.Frictional:
@@ -150,6 +154,7 @@ def main():
         "ours_collapse_mu": ours_collapse or None,
         "rows": rows,
         "seconds": round(time.perf_counter() - t0, 2),
+        "library": library_state(), "machine": machine_info(),
     }
     os.makedirs(os.path.dirname(OUT), exist_ok=True)
     with open(OUT, "w") as fh:
