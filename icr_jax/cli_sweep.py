@@ -56,7 +56,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="without Dask: chunks computed at once in this process (speed only; default 2 on "
                         "two or more CPUs, else 1; 1 keeps each chunk's timing file its own)")
     g.add_argument("--host-devices", type=_number("int", 1), default=None, metavar="N", dest="host_devices",
-                   help=f"split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process; speed only. "
+                   help=f"without Dask: split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process; speed only. "
                         "Default: the CPUs this process may use; 1 turns it off")
     g.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
                    help="a progress bar on stderr, a line per chunk, or nothing (default: bar on a "
@@ -128,6 +128,9 @@ def _check_mode(args) -> None:
     elif args.parallel is not None:
         raise CLIError("--parallel is for a sweep in this process; with --workers or --scheduler each "
                        "worker computes one chunk at a time")
+    elif args.host_devices is not None:
+        raise CLIError("--host-devices splits this process's CPU; with --workers or --scheduler the chunks "
+                       "run on the Dask workers (one single-threaded worker per core)")
 
 
 def _client(args):
@@ -142,7 +145,10 @@ def _client(args):
 
 def _run(args: argparse.Namespace) -> int:
     _check_mode(args)                   # a refused command changes nothing in the process
-    split_host_cpu(args.host_devices)   # then, before anything starts JAX's backend
+    if args.workers is None and args.scheduler is None:
+        # before anything starts JAX's backend; not with Dask: the LocalCluster's worker processes
+        # would inherit the flag, and each would spread its kernels over every core
+        split_host_cpu(args.host_devices)
     from .sweep import run_sweep
 
     enable_x64_if(args)
@@ -167,7 +173,10 @@ def _run(args: argparse.Namespace) -> int:
         d = c["condition"]
         pts = c["icr_points"]
         name = f"{d['contact']['kind']} " + " ".join(f"{k} {v}" for k, v in sorted(d["contact"].items())
-                                                     if k in ("mu", "edges")) + f", {d['test']}, {d['explore']}"
+                                                     if k in ("mu", "mu_t", "edges"))
+        name += ", " + " ".join(f"{v}" if k == "kind" else f"{k} {v}" for k, v in d["tws"].items()
+                                if k not in ("sha256", "wrench_dim"))
+        name += f", {d['test']}, {d['explore']}"
         counts = ", ".join(f"{v} {k}" for k, v in c["status_counts"].items() if v)
         mean = f"; ICR points mean {pts['mean']:.2f}" if c["num_ok"] else ""
         _out(args, f"  {name}: {counts}{mean}")

@@ -79,8 +79,10 @@ class SweepError(ICRError):
 
 def check_int(name: str, value, lo: int, hi: Optional[int] = None, error: type = None, hint: str = "") -> int:
     """``value`` as an int, or ``error`` (default InvalidOptionError) naming ``name`` unless it is
-    an integer in lo..hi (``hi`` None: no upper bound); ``hint`` is added to the message.  The one integer-argument rule: bools are
-    refused (``True`` is an int to Python, never a count to a user), numpy integers accepted."""
+    an integer in lo..hi (``hi`` None: no upper bound); ``hint`` is added to the message.
+
+    The one integer-argument rule: bools are refused (``True`` is an int to Python, never a
+    count to a user), numpy integers accepted."""
     ok = (not isinstance(value, bool) and isinstance(value, numbers.Integral)
           and value >= lo and (hi is None or value <= hi))
     if not ok:

@@ -92,8 +92,9 @@ class Schedule:
     in this batch) that holds its grasps, else at their largest bucket.
 
     The calls run on ``device``, a one-thread executor, in the order planned; masks and counts
-    are written in place.  ``calls`` lists them as planned (:class:`Call`).  Which grasps share a call depends only on the order of the grasps
-    and their capacities, never on timing, so the compiled shapes are the same in every run.
+    are written in place.  ``calls`` lists them as planned (:class:`Call`).  Which grasps share
+    a call depends on the order of the grasps, their capacities and (native kernel) the shapes
+    the engine compiled before, never on a region: the regions are the same whatever the plan.
     """
 
     def __init__(self, runner, preps, device, batch_size, r_min, masks, sizes, n_host, n_lp):

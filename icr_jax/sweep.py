@@ -31,6 +31,7 @@ one process, on any number of workers, or was killed and resumed.
 """
 from __future__ import annotations
 
+import dataclasses
 import glob
 import itertools
 import math
@@ -44,10 +45,12 @@ import numpy as np
 from .contact import ContactModel
 from .errors import InvalidMeshError, InvalidOptionError, SweepError, check_int
 from .mesh import GraspObject
+from .method import Method
 from .result import Status
-from .sweep_files import (FORMAT, HEADER, OLD_FORMATS, SUMMARY, SweepResult, SweepResults, atomic_write,
-                          check_chunk, chunk_arrived, chunk_name, canonical_json, differences, load_sweep,
-                          object_fingerprint, read_json, summary_of, sweep_id, write_timing)
+from .sweep_files import (FORMAT, HEADER, SUMMARY, SweepResult, SweepResults, folder_path,
+                          atomic_write, check_chunk, chunk_arrived, chunk_name, canonical_json, differences,
+                          load_sweep, object_fingerprint, read_header, summary_of, sweep_id,
+                          write_timing)
 from .tws import TaskWrenchSpace
 
 __all__ = ["run_sweep", "load_sweep", "Condition", "grid", "chunk_seed", "ChunkRunner", "SweepResult",
@@ -323,7 +326,11 @@ def _conditions(obj, conditions, contact, tws, test, explore) -> list:
                                 default_tws() if tws is None else tws, test, explore)]
     elif contact is not None or tws is not None or test != "primitive" or explore != "connected":
         raise InvalidOptionError("give conditions= or contact/tws/test/explore, not both")
-    conditions = list(conditions)
+    try:
+        conditions = list(conditions)
+    except TypeError:
+        raise InvalidOptionError(f"conditions must be a sequence of sweep.Condition (see sweep.grid), "
+                                 f"got {type(conditions).__name__}") from None
     if not conditions:
         raise InvalidOptionError("a sweep needs at least one condition")
     for i, c in enumerate(conditions):
@@ -334,32 +341,33 @@ def _conditions(obj, conditions, contact, tws, test, explore) -> list:
 
 
 def _open_folder(out: str, args: dict, say) -> None:
-    """Create ``out`` with its header, or check that its header holds these arguments."""
+    """Create ``out`` with its header, or check that its header holds these arguments.
+
+    Nothing in a folder that is refused is touched; the temporary files of a killed run are
+    removed only once the folder is this sweep's."""
     if os.path.exists(out) and not os.path.isdir(out):
         raise SweepError(f"--out {out} exists and is not a folder")
     os.makedirs(out, exist_ok=True)
+    hpath = os.path.join(out, HEADER)
+    if os.path.exists(hpath):
+        diff = differences(read_header(out)["arguments"], args)
+        if diff:
+            raise SweepError(f"{out} holds a sweep with other arguments; use another --out or the same "
+                             f"arguments to resume. Differences: " + "; ".join(diff))
+        say(f"resuming the sweep in {out}")
+    else:
+        # chunk files without a header belong to no known sweep: adopting them would mix sweeps
+        strays = sorted(glob.glob(os.path.join(out, "chunk-*.json")))
+        if strays:
+            raise SweepError(f"{out} holds chunk files ({os.path.basename(strays[0])}, ...) but no {HEADER}: "
+                             f"use an empty folder, or the folder of the sweep they came from")
     for tmp in glob.glob(os.path.join(out, ".*.tmp-*")):  # left by a killed run
         try:
             os.remove(tmp)
         except OSError:  # pragma: no cover
             pass
-    hpath = os.path.join(out, HEADER)
     if not os.path.exists(hpath):
         atomic_write(hpath, canonical_json({"format": FORMAT, "arguments": args}, pretty=True).encode())
-        return
-    header = read_json(hpath)
-    fmt = header.get("format") if isinstance(header, dict) else None
-    if fmt in OLD_FORMATS:
-        raise SweepError(f"{out} holds a sweep of the older format {fmt} (grasps drawn up front into the "
-                         f"header), which this version cannot resume; load it with an older icr_jax or "
-                         f"start the sweep in a new folder")
-    if fmt != FORMAT:
-        raise SweepError(f"{hpath} is not an icr-jax sweep header (format {FORMAT})")
-    diff = differences(header.get("arguments", {}), args)
-    if diff:
-        raise SweepError(f"{out} holds a sweep with other arguments; use another --out or the same "
-                         f"arguments to resume. Differences: " + "; ".join(diff))
-    say(f"resuming the sweep in {out}")
 
 
 def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] = None, count: int = 1,
@@ -398,11 +406,11 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     if not isinstance(obj, GraspObject):
         raise InvalidMeshError(f"a sweep needs a GraspObject (icr.load_object), got {type(obj).__name__}")
     conditions = _conditions(obj, conditions, contact, tws, test, explore)
-    _check_modes(batch_kwargs, client, worker_writes, parallel)
+    _check_modes(batch_kwargs, client, worker_writes, parallel, zone_rows)
     args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
     say = progress or (lambda line: None)
-    out = os.fspath(out)
-    _open_folder(out, args, say)
+    out = folder_path(out)
+    _open_folder(out, args, say)   # after every check: a refused call leaves no header behind
 
     sid = sweep_id(args)
     n_chunks = -(-args["count"] // args["chunk_size"])
@@ -420,11 +428,22 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     return dict(summary, computed_chunks=done, skipped_chunks=len(tasks) - done)
 
 
-def _check_modes(batch_kwargs: dict, client, worker_writes: bool, parallel) -> None:
-    """InvalidOptionError for run_sweep keywords that contradict each other or the sweep."""
+def _check_modes(batch_kwargs: dict, client, worker_writes: bool, parallel, zone_rows) -> None:
+    """InvalidOptionError for run_sweep keywords that are unknown, out of range, or contradict
+    each other or the sweep."""
     for k in ("hulls", "prepared"):
         if k in batch_kwargs:
             raise InvalidOptionError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
+    fields = {f.name for f in dataclasses.fields(Method)}
+    unknown = sorted(set(batch_kwargs) - fields - {"method", "engines"})
+    if unknown:
+        raise InvalidOptionError(f"run_sweep does not take {', '.join(unknown)}; its further keywords are "
+                                 f"method=, engines= and the Method fields {sorted(fields)}")
+    Method.of(batch_kwargs.get("method"), **{k: v for k, v in batch_kwargs.items() if k in fields})
+    if zone_rows not in (None, "chunk"):
+        check_int("zone_rows", zone_rows, 1, hint=', "chunk" or None')
+    if parallel is not None:
+        check_int("parallel", parallel, 1)
     if worker_writes and client is None:
         raise InvalidOptionError("worker_writes=True needs client= (Dask workers that write the chunk files)")
     if parallel is not None and client is not None:
@@ -436,7 +455,7 @@ def _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtyp
     from .icr import float_dtype
 
     count = check_int("count", count, 1)
-    n_fingers = check_int("n_fingers", n_fingers, 1)
+    n_fingers = check_int("n_fingers", n_fingers, 1, obj.num_points)
     seed = check_int("seed", seed, 0)
     chunk_size = check_int("chunk_size", chunk_size, 1)
     return sweep_arguments(obj, conditions, count, n_fingers, seed, chunk_size, float_dtype(dtype).name)

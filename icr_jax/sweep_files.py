@@ -104,6 +104,14 @@ def chunk_name(g: int, k: int) -> str:
     return f"chunk-{g:02d}-{k:06d}.json"
 
 
+def folder_path(out) -> str:
+    """``out`` as a path string (InvalidOptionError for what is not a path)."""
+    try:
+        return os.fspath(out)
+    except TypeError:
+        raise InvalidOptionError(f"a sweep folder must be a path (str or os.PathLike), got {type(out).__name__}") from None
+
+
 def object_fingerprint(obj: GraspObject) -> str:
     """sha256 of the object's file-frame points, normals, faces and torque origin (hex)."""
     h = hashlib.sha256()
@@ -125,19 +133,90 @@ def differences(old: dict, new: dict, prefix: str = "") -> list:
     return out
 
 
+# the arguments a header must hold for its chunk files to be read (sweep_arguments writes them all)
+HEADER_KEYS = ("count", "chunk_size", "fingers", "num_vertices", "conditions", "groups")
+
+
+def read_header(out: str) -> dict:
+    """The header of the sweep folder ``out`` (a dict with its ``arguments``).
+
+    Raises:
+      SweepError: no header, an older format (which this version cannot read or resume), another
+        format, or arguments that lack what the chunk files are read with.
+    """
+    hpath = os.path.join(out, HEADER)
+    if not os.path.isfile(hpath):
+        raise SweepError(f"{out} holds no sweep (no {HEADER})")
+    header = read_json(hpath)
+    fmt = header.get("format") if isinstance(header, dict) else None
+    if fmt in OLD_FORMATS:
+        raise SweepError(f"{out} holds a sweep of the older format {fmt} (grasps drawn up front into the "
+                         f"header), which this version cannot read or resume; load it with an older icr_jax "
+                         f"or start the sweep in a new folder")
+    if fmt != FORMAT:
+        raise SweepError(f"{hpath} is not an icr-jax sweep header of format {FORMAT} (it says {fmt!r})")
+    a = header.get("arguments")
+    lacking = [k for k in HEADER_KEYS if k not in a] if isinstance(a, dict) else list(HEADER_KEYS)
+    if lacking:
+        raise SweepError(f"{hpath} is damaged: its arguments lack {', '.join(lacking)}")
+    return header
+
+
+def _is_int(x, lo: int, hi: int) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and lo <= x < hi
+
+
+def _is_num(x) -> bool:
+    return x is None or (isinstance(x, (int, float)) and not isinstance(x, bool))
+
+
+def _record_problem(r, N: int, S: int) -> Optional[str]:
+    """Why ``r`` is not a well-formed result record of N fingers on S vertices; None if it is."""
+    if not isinstance(r, dict):
+        return "a record is not an object"
+    if r.get("status") not in {s.label for s in Status}:
+        return f"a record has the unknown status {r.get('status')!r}"
+    regions, sizes = r.get("regions"), r.get("sizes")
+    if not (isinstance(regions, list) and len(regions) == N and isinstance(sizes, list) and len(sizes) == N):
+        return f"a record lacks its {N} regions or sizes"
+    for reg, n in zip(regions, sizes):
+        if not (isinstance(reg, list) and _is_int(n, 0, S + 1) and n == len(reg)
+                and all(_is_int(v, 0, S) for v in reg)):
+            return "a record's regions and sizes do not agree or name no vertex"
+    if not (isinstance(r.get("message"), str) and _is_num(r.get("insphere_radius"))
+            and _is_num(r.get("tws_radius")) and isinstance(r.get("qhull_options", ""), (str, type(None)))):
+        return "a record lacks fields"
+    return None
+
+
 def _chunk_problem(p, args: dict, sid: str, g: int, k: int) -> Optional[str]:
-    """Why the payload ``p`` is not chunk k of group g of the sweep ``sid``; None if it is."""
+    """Why the payload ``p`` is not chunk k of group g of the sweep ``sid``; None if it is.
+
+    Every field that ``load_sweep`` reads is checked, so a damaged chunk is recomputed on
+    resume (or named by load_sweep) instead of failing later."""
     K, count = args["chunk_size"], args["count"]
+    N, S = args["fingers"], args["num_vertices"]
     start, n = k * K, min(K, count - k * K)
+    if not isinstance(p, dict):
+        return "it is not a JSON object"
+    if (p.get("format"), p.get("sweep"), p.get("group"), p.get("chunk"), p.get("start"), p.get("count")) \
+            != (FORMAT, sid, g, k, start, n):
+        return "its format, sweep, group, chunk or range differ"
+    grasps, results = p.get("grasps"), p.get("results")
+    if not (isinstance(grasps, list) and len(grasps) == n and isinstance(results, list)):
+        return "its grasps or records are not those of the chunk"
+    if not all(isinstance(row, list) and len(row) == N and all(_is_int(v, 0, S) for v in row) for row in grasps):
+        return f"a grasp is not {N} vertex ids"
+    for r in results:
+        why = _record_problem(r, N, S)
+        if why:
+            return why
+    want = sorted((ci, start + i) for ci in args["groups"][g] for i in range(n))
     try:
-        if (p.get("format"), p.get("sweep"), p.get("group"), p.get("chunk"), p.get("start"), p.get("count")) \
-                != (FORMAT, sid, g, k, start, n):
-            return "its format, sweep, group, chunk or range differ"
-        want = sorted((ci, start + i) for ci in args["groups"][g] for i in range(n))
-        if len(p["grasps"]) != n or sorted((r["condition"], r["index"]) for r in p["results"]) != want:
+        if sorted((r["condition"], r["index"]) for r in results) != want:
             return "its grasps or records are not those of the chunk"
-    except (KeyError, TypeError, AttributeError):
-        return "it lacks fields"
+    except (KeyError, TypeError):
+        return "its grasps or records are not those of the chunk"
     return None
 
 
@@ -273,14 +352,9 @@ def load_sweep(out, partial: bool = False) -> SweepResults:
       SweepError: no header, an older format, unreadable or inconsistent files, or missing chunks
         (unless ``partial``).
     """
-    out = os.fspath(out)
+    out = folder_path(out)
+    header = read_header(out)
     hpath = os.path.join(out, HEADER)
-    if not os.path.isfile(hpath):
-        raise SweepError(f"{out} holds no sweep (no {HEADER})")
-    header = read_json(hpath)
-    fmt = header.get("format") if isinstance(header, dict) else None
-    if fmt != FORMAT:
-        raise SweepError(f"{hpath} is not an icr-jax sweep header of format {FORMAT} (it says {fmt!r})")
     a = header["arguments"]
     sid, N, S = sweep_id(a), int(a["fingers"]), int(a["num_vertices"])
     n_chunks = -(-int(a["count"]) // int(a["chunk_size"]))
@@ -294,7 +368,7 @@ def load_sweep(out, partial: bool = False) -> SweepResults:
                 missing.append((g, k))
                 continue
             p = read_json(path)
-            why = _chunk_problem(p, a, sid, g, k) if isinstance(p, dict) else "it is not a JSON object"
+            why = _chunk_problem(p, a, sid, g, k)
             if why:
                 raise SweepError(f"{path} does not belong to the sweep in {hpath} (group {g}, chunk {k}): {why}")
             for i, row in enumerate(p["grasps"]):

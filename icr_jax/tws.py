@@ -8,6 +8,7 @@ the radius for a sphere, max_t(-a_h . t) for a finite set.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import numbers
 from typing import Union
@@ -81,7 +82,11 @@ class DiscreteTWS:
         object.__setattr__(self, "wrenches", w)
 
     def describe(self) -> dict:
-        return {"kind": "discrete", "num_wrenches": int(self.wrenches.shape[0])}
+        """Kind, size and a sha256 of the wrenches (float64, row-major): two sets of the same size
+        are told apart wherever conditions are compared (a sweep's header, shared zones)."""
+        w = np.ascontiguousarray(self.wrenches, dtype="<f8")
+        return {"kind": "discrete", "num_wrenches": int(w.shape[0]), "wrench_dim": int(w.shape[1]),
+                "sha256": hashlib.sha256(w.tobytes()).hexdigest()}
 
 
 TaskWrenchSpace = Union[SphereTWS, InsphereTWS, DiscreteTWS]

@@ -266,12 +266,82 @@ def test_old_format_folder_is_refused(tmp_path):
     out.mkdir()
     header = {"format": "icr-jax-sweep/1", "arguments": {"count": 2}, "grasps": [[1, 2, 3, 4], [5, 6, 7, 8]]}
     (out / "header.json").write_text(json.dumps(header))
+    (out / ".chunk-00-000000.json.tmp-1-abc").write_text("")   # as if its run were still going
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     with pytest.raises(SweepError, match="older format icr-jax-sweep/1.*new folder"):
         sweep.run_sweep(data.cup(), out, count=2, chunk_size=2)
-    with pytest.raises(SweepError, match="icr-jax-sweep/2"):
+    with pytest.raises(SweepError, match="older format icr-jax-sweep/1.*cannot read"):
         sweep.load_sweep(out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def _tree(folder: Path) -> dict:
+    return {p.name: p.read_bytes() for p in folder.iterdir()} if folder.exists() else None
+
+
+@pytest.mark.parametrize("kw, cls, needle", [
+    (dict(n_fingers=10 ** 6), icr.InvalidOptionError, "n_fingers"),
+    (dict(lane=4), icr.InvalidOptionError, "lane"),                  # a misspelt Method field
+    (dict(batch_size=0), icr.InvalidOptionError, "batch_size"),
+    (dict(threads=0), icr.InvalidOptionError, "threads"),
+    (dict(zone_rows="big"), icr.InvalidOptionError, "zone_rows"),
+    (dict(parallel=0), icr.InvalidOptionError, "parallel"),
+    (dict(conditions=5), icr.InvalidOptionError, "conditions"),
+])
+def test_refused_arguments_leave_no_folder(tmp_path, kw, cls, needle):
+    """Every argument is checked before the folder and its header are made, so that a corrected
+    call is not refused as 'other arguments' by the header of the failed one."""
+    out = tmp_path / "s"
+    with pytest.raises(cls, match=needle):
+        sweep.run_sweep(data.cup(), out, **dict(dict(count=2, chunk_size=2), **kw))
+    assert not out.exists()
+
+
+def test_folders_that_are_not_this_sweeps_are_refused_untouched(tmp_path):
+    cup = data.cup()
+    stray = tmp_path / "stray"          # chunk files without a header: another sweep's, or damaged
+    stray.mkdir()
+    (stray / "chunk-00-000000.json").write_text("{}")
+    (stray / ".chunk-00-000001.json.tmp-1-abc").write_text("")
+    before = _tree(stray)
+    with pytest.raises(SweepError, match="chunk files .* but no header.json"):
+        sweep.run_sweep(cup, stray, count=2, chunk_size=2)
+    assert _tree(stray) == before
+    for arguments, needle in ((5, "lack count"), ({"count": 2}, "lack chunk_size")):
+        bad = tmp_path / f"bad{len(str(arguments))}"
+        bad.mkdir()
+        (bad / "header.json").write_text(json.dumps({"format": sweep.FORMAT, "arguments": arguments}))
+        before = _tree(bad)
+        for call in (lambda: sweep.run_sweep(cup, bad, count=2, chunk_size=2), lambda: sweep.load_sweep(bad)):
+            with pytest.raises(SweepError, match=f"damaged.*{needle}"):
+                call()
+        assert _tree(bad) == before
+    with pytest.raises(icr.InvalidOptionError, match="path"):
+        sweep.run_sweep(cup, None, count=2)
+    with pytest.raises(icr.InvalidOptionError, match="path"):
+        sweep.load_sweep(None)
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda p: p["results"][0].pop("sizes"), "regions or sizes"),
+    (lambda p: p["results"][1].update(status="bogus"), "unknown status 'bogus'"),
+    (lambda p: p["results"][0].update(sizes=[s + 1 for s in p["results"][0]["sizes"]]), "do not agree"),
+    (lambda p: p["grasps"][0].pop(), "not 4 vertex ids"),
+    (lambda p: p["grasps"][1].__setitem__(0, 10 ** 6), "not 4 vertex ids"),
+])
+def test_damaged_chunks_are_named_by_load_sweep_and_recomputed(reference, tmp_path, damage, needle):
+    out = tmp_path / "damaged"
+    out.mkdir()
+    files = _result_files(reference)
+    for name, blob in files.items():
+        (out / name).write_bytes(blob)
+    p = json.loads(files[CHUNKS[1]])
+    damage(p)
+    (out / CHUNKS[1]).write_text(json.dumps(p))
+    with pytest.raises(SweepError, match=f"{CHUNKS[1]} does not belong.*{needle}"):
+        sweep.load_sweep(out)
+    s = sweep.run_sweep(data.cup(), out, conditions=_conditions(), count=6, seed=3, chunk_size=2)
+    assert s["computed_chunks"] == 1 and _result_files(out) == files
 
 
 def test_load_sweep_matches_compute_icr_batch(reference):
@@ -429,6 +499,33 @@ def test_kernel_shapes_change_no_byte(tmp_path):
     assert _result_files(tmp_path / "ladder") == ref and _result_files(tmp_path / "wide") == ref
     t = json.loads((tmp_path / "wide" / "timing-00-000000.json").read_text())
     assert {"host_decisions", "lp_solves"} <= set(t["regions"][0])
+
+
+def test_discrete_tws_of_the_same_size_are_told_apart():
+    E = np.vstack([np.eye(6), -np.eye(6)])
+    small, large = icr.DiscreteTWS(1e-4 * E), icr.DiscreteTWS(5e-2 * E)
+    assert small.describe() != large.describe() and small.describe() == icr.DiscreteTWS(1e-4 * E).describe()
+    cup, c = data.cup(), icr.Frictional(mu=0.5, edges=6)
+    a = sweep.sweep_arguments(cup, [sweep.Condition(c, small, "primitive", "connected")], 2, 4, 0, 2, "float32")
+    b = sweep.sweep_arguments(cup, [sweep.Condition(c, large, "primitive", "connected")], 2, 4, 0, 2, "float32")
+    assert sweep.sweep_id(a) != sweep.sweep_id(b)   # so a folder of one refuses the other
+
+
+@pytest.mark.slow   # a sweep
+def test_grid_of_discrete_tws_of_the_same_size(tmp_path):
+    """Two discrete TWS with as many wrenches, on the same grasps: each condition gets its own
+    zones (they once shared one set) and compute_icr_batch's regions."""
+    E = np.vstack([np.eye(6), -np.eye(6)])
+    cup, c = data.cup(), icr.Frictional(mu=0.5, edges=6)
+    tws = [icr.DiscreteTWS(1e-4 * E), icr.DiscreteTWS(3e-3 * E)]
+    sweep.run_sweep(cup, tmp_path / "d", conditions=sweep.grid([c], tws, ["primitive"]), count=4, seed=1,
+                    chunk_size=4)
+    res = sweep.load_sweep(tmp_path / "d")
+    for t, r in zip(tws, res.results):
+        b = icr.compute_icr_batch(cup, r.grasps, contact=c, tws=t)
+        assert r.status.tolist() == b.status.tolist()
+        np.testing.assert_array_equal(r.masks(), b.masks)
+    assert not np.array_equal(res[0].sizes, res[1].sizes)   # the two TWS do give other regions
 
 
 def test_select_on_conditions_with_different_fields():
