@@ -1,14 +1,17 @@
 """Results of an ICR computation and their status codes.
 
 :class:`ICRResult` (one grasp) and :class:`BatchResult` (B grasps) are frozen dataclasses
-registered as JAX pytrees: their arrays are the leaves, the strings and the parameter and
-timing dicts are static metadata.  Region lists are derived from the masks once and cached.
+registered as JAX pytrees: their arrays, counts and timings are the leaves; the status, the
+strings and the parameters are static metadata compared by value (the hull and the object by
+identity), so two results of the same computation have the same tree structure and a jitted
+function taking them is traced once.  Region lists are derived from the masks once and cached.
 """
 from __future__ import annotations
 
 import dataclasses
 import enum
 import functools
+import json
 from typing import Any, Optional
 
 import jax
@@ -51,16 +54,60 @@ class _Measured:
         return None if self.obj is None else region_radii(self.obj, self.masks, self._seeds)
 
 
+class _Static:
+    """A static pytree field, hashable and compared by value: dicts (JSON-ready parameters) by
+    their canonical JSON, strings, numbers, enums and tuples of them as themselves, anything else
+    (a hull, an object) by identity (a hull's arrays cannot be compared for a tree's equality)."""
+
+    __slots__ = ("value", "key")
+
+    def __init__(self, value):
+        self.value = value
+        if isinstance(value, dict):
+            self.key = ("json", json.dumps(value, sort_keys=True, default=repr))
+        elif value is None or isinstance(value, (str, int, float, enum.Enum)) or (
+                isinstance(value, tuple) and all(isinstance(v, (str, int, float)) for v in value)):
+            self.key = ("value", value)
+        else:
+            self.key = ("id", id(value))
+
+    def __eq__(self, other):
+        return isinstance(other, _Static) and self.key == other.key and (
+            self.key[0] != "id" or self.value is other.value)
+
+    def __hash__(self):
+        return hash(self.key)
+
+
+def _leaf(v):
+    """Python numbers as numpy scalars (array leaves); arrays and tracers as they are."""
+    if isinstance(v, (int, float)) and not isinstance(v, (bool, np.generic)):
+        return np.int64(v) if isinstance(v, int) else np.float64(v)
+    return v
+
+
 def _pytree(cls, meta: tuple):
-    """Register dataclass ``cls`` as a pytree with the fields in ``meta`` as static metadata."""
-    names = [f.name for f in dataclasses.fields(cls)]
-    jax.tree_util.register_dataclass(cls, data_fields=[n for n in names if n not in meta],
-                                     meta_fields=[n for n in names if n in meta])
+    """Register dataclass ``cls`` as a pytree: the fields in ``meta`` static (:class:`_Static`),
+    ``timing_s`` a dict of leaves, every other field a leaf."""
+    data = tuple(f.name for f in dataclasses.fields(cls) if f.name not in meta and f.name != "timing_s")
+
+    def flatten(r):
+        t = r.timing_s
+        leaves = [_leaf(getattr(r, n)) for n in data] + [_leaf(t[k]) for k in t]
+        return leaves, (tuple(t), tuple(_Static(getattr(r, n)) for n in meta))
+
+    def unflatten(aux, leaves):
+        keys, static = aux
+        leaves = list(leaves)
+        kw = dict(zip(data, leaves[:len(data)]), timing_s=dict(zip(keys, leaves[len(data):])))
+        kw.update((n, s.value) for n, s in zip(meta, static))
+        return cls(**kw)
+
+    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
     return cls
 
 
-@functools.partial(_pytree, meta=("status", "qhull_options", "num_facets", "host_decisions",
-                                  "lp_solves", "conditions", "timing_s", "message", "gws", "obj"))
+@functools.partial(_pytree, meta=("status", "qhull_options", "conditions", "message", "gws", "obj"))
 @dataclasses.dataclass(frozen=True, eq=False)
 class ICRResult(_Measured):
     """Independent contact regions of one grasp.
@@ -154,7 +201,7 @@ class ICRResult(_Measured):
         }
 
 
-@functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "timing_s", "obj"))
+@functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "obj"))
 @dataclasses.dataclass(frozen=True, eq=False)
 class BatchResult(_Measured):
     """Results of a batch of B grasps with N fingers on an object with S vertices.

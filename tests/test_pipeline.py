@@ -340,9 +340,20 @@ def test_results_are_pytrees_with_cached_regions():
     with pytest.raises(dataclasses.FrozenInstanceError):
         b.masks = None
     leaves = jax.tree_util.tree_leaves(b)
-    assert all(isinstance(x, np.ndarray) for x in leaves) and any(x is b.masks for x in leaves)
+    # array leaves: ndarrays, and the timings as float64 scalars
+    assert {type(x) for x in leaves} == {np.ndarray, np.float64} and any(x is b.masks for x in leaves)
     doubled = jax.tree_util.tree_map(lambda x: x, b)
     assert isinstance(doubled, icr.BatchResult) and doubled.messages == b.messages
+    assert doubled.timing_s == b.timing_s and doubled.conditions == b.conditions
+    # the same computation again (other timings): the same tree, so one trace of a jitted
+    # function, and results that stack leaf by leaf
+    again = icr.compute_icr_batch(obj, np.vstack([g, [not_fc]]), contact=c, tws=TWS)
+    assert jax.tree.structure(again) == jax.tree.structure(b)
+    traces = []
+    total = jax.jit(lambda r: traces.append(1) or r.sizes.sum())
+    assert int(total(b)) == int(total(again)) == int(b.sizes.sum()) and len(traces) == 1
+    stacked = jax.tree.map(lambda *x: np.stack(x), b, again)
+    assert stacked.masks.shape == (2,) + b.masks.shape and stacked.timing_s["total"].shape == (2,)
     one = b.result(0)
     direct = icr.compute_icr(obj, g[0], contact=c, tws=TWS)
     assert isinstance(one, icr.ICRResult) and one.status == icr.Status.OK
@@ -351,8 +362,15 @@ def test_results_are_pytrees_with_cached_regions():
     assert (one.num_facets, one.qhull_options) == (direct.num_facets, direct.qhull_options)
     np.testing.assert_array_equal(one.num_zones, direct.num_zones)
     assert one.conditions == direct.conditions
-    # array leaves: ndarrays, and the two radii as float64 scalars (np.float64 is also a float)
-    assert {type(x) for x in jax.tree_util.tree_leaves(direct)} == {np.ndarray, np.float64}
+    # array leaves: ndarrays, the radii and timings as float64 and the counts as int64 scalars
+    assert {type(x) for x in jax.tree_util.tree_leaves(direct)} == {np.ndarray, np.float64, np.int64}
+    # the hull is static by identity (its arrays cannot be compared): a result with its hull
+    # goes through jit, pickled too, and comes back with the same hull and strings
+    import pickle
+    for r in (direct, pickle.loads(pickle.dumps(direct))):
+        back = jax.jit(lambda r: r)(r)
+        assert back.gws is r.gws and back.message == r.message and back.conditions == r.conditions
+        assert int(back.num_facets) == r.num_facets and int(total(r)) == r.num_points
     assert b.status[2] == icr.Status.NOT_FORCE_CLOSURE
     assert b.result(2).status == icr.Status.NOT_FORCE_CLOSURE and b.result(2).num_points == 0
     with pytest.raises(icr.NotForceClosureError) as ei:
