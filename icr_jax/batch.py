@@ -30,7 +30,7 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
 
     Args:
       obj, contact, tws, test, explore, dtype: as :func:`icr_jax.compute_icr`.
-      grasps: (B, N) vertex ids, one grasp per row.
+      grasps: (B, N) vertex ids, one grasp per row (B = 0 gives an empty BatchResult).
       throw: raise the first non-OK grasp's ICRError instead of reporting it.
       method: implementation choices (:class:`icr_jax.Method`); ``knobs`` (any Method field by
         name, e.g. ``batch_size=16`` or ``kernel="lanes"``) replace its fields.  No choice

@@ -22,7 +22,7 @@ from .errors import (HullError, InvalidContactError, InvalidGraspError, InvalidM
 from .gws import GraspWrenchSpace, grasp_wrench_space
 from .method import STRATEGIES
 from .inclusion import TESTS, band_for, decide_host, primitive_host
-from .mesh import GraspObject
+from .mesh import GraspObject, vertex_ids
 from .result import ICRResult, Status
 from .tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace, epsilon, radius
 from .wrenches import wrench_table
@@ -59,16 +59,10 @@ def check_grasp(obj: GraspObject, grasp) -> np.ndarray:
         raise InvalidGraspError(f"a grasp is a sequence of vertex ids, got {grasp!r}") from None
     if g.ndim != 1 or g.size == 0:
         raise InvalidGraspError(f"a grasp must be a 1-D sequence of vertex ids, got shape {g.shape}")
-    if g.dtype == bool or not (np.issubdtype(g.dtype, np.integer)):
-        if g.dtype.kind == "f" and np.all(np.isfinite(g)) and np.all(g == np.round(g)):
-            g = g.astype(np.int64)
-        else:
-            raise InvalidGraspError(f"grasp ids must be integers, got dtype {g.dtype}: {g.tolist()}")
-    g = g.astype(np.int64)
-    S = obj.num_points
-    bad = (g < 0) | (g >= S)
-    if bad.any():
-        raise InvalidGraspError(f"grasp id {int(g[bad][0])} is out of range 0..{S - 1} (grasp {g.tolist()})")
+    try:
+        g = vertex_ids(g, obj.num_points, "grasp id")
+    except InvalidGraspError as exc:
+        raise InvalidGraspError(f"{exc} (grasp {g.tolist()!r:.200})") from None
     u, c = np.unique(g, return_counts=True)
     if (c > 1).any():
         raise InvalidGraspError(f"grasp id {int(u[c > 1][0])} is repeated (grasp {g.tolist()})")

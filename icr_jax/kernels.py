@@ -163,6 +163,9 @@ class Growth(NamedTuple):
 def _check_grasps(obj: GraspObject, grasps) -> np.ndarray:
     """grasps as a (B, N) int64 array, or InvalidGraspError naming the first bad row."""
     g = check_grasps(obj, grasps)
+    if len(g) == 0:   # compute_icr_batch takes an empty batch; here a capacity needs a grasp
+        raise InvalidGraspError("kernels.prepare needs at least one grasp, got grasps of shape "
+                                f"{g.shape} (compute_icr_batch returns an empty BatchResult for it)")
     rows = []
     for i, row in enumerate(g):
         try:

@@ -22,7 +22,8 @@ import numpy as np
 from .errors import InvalidGraspError, InvalidMeshError
 from . import formats, normals as nmod, welding
 
-__all__ = ["GraspObject", "MeshWarning", "load_object", "from_trimesh", "from_arrays", "edge_graph", "neighbor_table"]
+__all__ = ["GraspObject", "MeshWarning", "load_object", "from_trimesh", "from_arrays", "edge_graph", "neighbor_table",
+           "vertex_ids"]
 
 
 class MeshWarning(UserWarning):
@@ -92,14 +93,7 @@ class GraspObject:
 
     def to_object_ids(self, ids) -> np.ndarray:
         """Object ids of file vertex ids (any shape); InvalidGraspError for ids out of range or dropped."""
-        a = np.asarray(ids)
-        if a.size and (a.dtype.kind not in "iu"):
-            raise InvalidGraspError(f"file vertex ids must be integers, got {a.tolist()!r}")
-        a = a.astype(np.int64)
-        V = len(self.file_map)
-        bad = (a < 0) | (a >= V)
-        if bad.any():
-            raise InvalidGraspError(f"file vertex id {int(a[bad].flat[0])} is out of range 0..{V - 1}")
+        a = vertex_ids(ids, len(self.file_map), "file vertex id")
         out = self.file_map[a]
         if (out < 0).any():
             raise InvalidGraspError(f"file vertex id {int(a[out < 0].flat[0])} was dropped when loading "
@@ -107,11 +101,8 @@ class GraspObject:
         return out
 
     def to_file_ids(self, ids) -> np.ndarray:
-        """The smallest file id behind each object id (any shape)."""
-        a = np.asarray(ids, dtype=np.int64)
-        if a.size and (a.min() < 0 or a.max() >= self.num_points):
-            raise InvalidGraspError(f"object vertex ids must lie in 0..{self.num_points - 1}")
-        return self.file_ids[a]
+        """The smallest file id behind each object id (any shape); InvalidGraspError for ids out of range."""
+        return self.file_ids[vertex_ids(ids, self.num_points, "object vertex id")]
 
     def file_ids_of(self, s: int) -> np.ndarray:
         """Every file vertex id welded into object vertex ``s`` (sorted)."""
@@ -141,6 +132,29 @@ class GraspObject:
     def file_points(self) -> np.ndarray:
         """(S, D) positions in the file's own frame."""
         return self.points + self.origin
+
+
+def vertex_ids(ids, V: int, what: str = "vertex id") -> np.ndarray:
+    """``ids`` (any shape) as int64, or InvalidGraspError naming the first bad one: the one rule
+    for vertex ids.  Integers, or integer-valued finite floats; no bools or strings; each in
+    0..V-1, checked before the cast (so a huge uint64 or float is named as given)."""
+    if isinstance(ids, (str, bytes)):
+        raise InvalidGraspError(f"{what}s must be integers, got {ids!r}")
+    try:
+        a = np.asarray(ids)
+    except Exception:   # ragged nested lists
+        raise InvalidGraspError(f"{what}s must be a rectangular array of integers, got {ids!r:.200}") from None
+    if a.size == 0:
+        return a.astype(np.int64)
+    if a.dtype == bool or a.dtype.kind not in "iuf":
+        raise InvalidGraspError(f"{what}s must be integers, got dtype {a.dtype}: {a.tolist()!r:.200}")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a) & (a == np.round(a))):
+        bad = a[~(np.isfinite(a) & (a == np.round(a)))].flat[0]
+        raise InvalidGraspError(f"{what}s must be integers, got {bad!r}")
+    out = (a < 0) | (a >= V)
+    if out.any():
+        raise InvalidGraspError(f"{what} {a[out].flat[0].item()!r} is out of range 0..{V - 1}")
+    return a.astype(np.int64)
 
 
 def neighbor_table(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:

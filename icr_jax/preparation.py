@@ -36,7 +36,7 @@ def check_grasps(obj, grasps):
     except Exception:  # ragged rows
         raise InvalidGraspError(f"grasps must be a (B, N) array of vertex ids (rows of equal length), "
                                 f"got {grasps!r:.200}") from None
-    if g.ndim != 2 or g.shape[0] == 0 or g.shape[1] == 0:
+    if g.ndim != 2 or g.shape[1] == 0:   # B = 0 is an empty batch (e.g. random_grasps(count=0))
         raise InvalidGraspError(f"grasps must have shape (B, N), got {g.shape}")
     return g
 

@@ -365,9 +365,23 @@ NOT_FC = [10, 11, 12, 13]   # four neighbouring vertices on the cup's rim: not f
     ([2 ** 70, 1, 2, 3], [str(2 ** 70)]),
     ([1j, 2, 3, 4], ["complex"]),
     (np.array([573, None, 1, 2], dtype=object), ["None"]),
+    (np.array([2 ** 64 - 1, 1, 2, 3], dtype=np.uint64), [str(2 ** 64 - 1), "out of range"]),   # not "-1"
+    ([1e30, 1, 2, 3], ["1e+30", "out of range"]),
+    (np.array([True, False, True, False]), ["bool"]),
 ])
 def test_bad_grasps(cup, grasp, needles):
     raises(icr.InvalidGraspError, lambda: icr.compute_icr(cup, grasp), *needles)
+
+
+@pytest.mark.parametrize("ids, needles", [
+    ([1.7], ["1.7"]), ([True, False], ["bool"]), (["3"], ["'3'"]), ([np.nan], ["nan"]),
+    ([[1, 2], [3]], ["rectangular"]), ([10 ** 6], ["1000000", "out of range"]), ([-1], ["-1"]),
+])
+def test_vertex_id_conversions_refuse_what_is_not_an_id(cup, ids, needles):
+    """to_file_ids and to_object_ids follow check_grasp's rule (they cast silently before)."""
+    for convert in (cup.to_file_ids, cup.to_object_ids):
+        raises(icr.InvalidGraspError, lambda: convert(ids), *needles)
+    np.testing.assert_array_equal(cup.to_object_ids(cup.to_file_ids([5.0, np.int32(7)])), [5, 7])
 
 
 @pytest.mark.parametrize("kw, needles", [
@@ -483,7 +497,7 @@ def test_batch_row_checks_at_once_match_check_grasp(cup):
 @pytest.mark.parametrize("grasps, kw, cls, needles", [
     ([[1, 2, 3, 4], [1, 2]], {}, icr.InvalidGraspError, ["equal length"]),
     ([1, 2, 3, 4], {}, icr.InvalidGraspError, ["(4,)"]),
-    (np.zeros((0, 4), int), {}, icr.InvalidGraspError, ["(0, 4)"]),
+    (np.zeros((0, 0), int), {}, icr.InvalidGraspError, ["(0, 0)"]),
     (np.zeros((1, 2, 4), int), {}, icr.InvalidGraspError, ["(1, 2, 4)"]),
     ([[1, 2, 3, 4]], dict(batch_size=0), icr.InvalidOptionError, ["batch_size", "0"]),
     ([[1, 2, 3, 4]], dict(lanes=0), icr.InvalidOptionError, ["lanes", "0"]),
@@ -494,6 +508,18 @@ def test_batch_row_checks_at_once_match_check_grasp(cup):
 def test_batch_call_errors(cup, grasps, kw, cls, needles):
     """Errors of the call itself (not of one grasp) still raise, as ICRErrors."""
     raises(cls, lambda: icr.compute_icr_batch(cup, grasps, **kw), *needles)
+
+
+@pytest.mark.parametrize("test", ["primitive", "lp"])
+def test_empty_batch_gives_an_empty_result(cup, test):
+    """What random_grasps(count=0) returns is a batch of no grasps, not an error; the functional
+    core, whose capacities come from the grasps, says why it needs one."""
+    from icr_jax import kernels
+    b = icr.compute_icr_batch(cup, icr.random_grasps(cup, count=0), test=test)
+    assert len(b) == 0 and b.masks.shape == (0, 4, cup.num_points) and b.sizes.shape == (0, 4)
+    assert b.regions == () and b.messages == () and b.num_points.shape == (0,)
+    raises(icr.InvalidGraspError, lambda: kernels.prepare(cup, np.zeros((0, 4), int), test=test),
+           "at least one grasp")
 
 
 @pytest.mark.parametrize("kw, cls, needles", [
