@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Optional
 
 from .contact import ContactModel
-from .engine import EngineCache, default_engines
+from .engine import EngineCache, engine_for
 from .mesh import GraspObject
 from .method import Method
 from .preparation import check_object, prepare_batch
@@ -50,5 +50,5 @@ def compute_icr_batch(obj: GraspObject, grasps, contact: Optional[ContactModel] 
     """
     check_object(obj)
     method = Method.of(method, **knobs)
-    engine = (default_engines if engines is None else engines).get(obj, contact, method)
+    engine = engine_for(engines, obj, contact, method)
     return engine.run(grasps, tws, test, explore, throw, dtype, hulls=hulls, prepared=prepared)

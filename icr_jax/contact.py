@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from typing import Union
 
 import numpy as np
 
-from .errors import InvalidContactError, check_int
+from .errors import InvalidContactError, check_int, real_number
 
 __all__ = ["Frictionless", "Frictional", "SoftFinger", "ContactModel"]
 
@@ -34,10 +33,8 @@ MAX_EDGES = 1024
 
 def _real(name, x, ok, want):
     """``x`` as a float if it is a real number (not a bool) satisfying ``ok``, else InvalidContactError."""
-    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Real):
-        raise InvalidContactError(f"{name} must be {want}, got {x!r}")
-    v = float(x)
-    if not (math.isfinite(v) and ok(v)):
+    v = real_number(x)
+    if v is None or not ok(v):
         raise InvalidContactError(f"{name} must be {want}, got {x!r}")
     return v
 

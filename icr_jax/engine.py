@@ -92,7 +92,7 @@ class BufferCache:
     """
 
     def __init__(self, max_bytes: int = 128 << 20):
-        self.max_bytes = max_bytes
+        self.max_bytes = check_int("buffer_bytes", max_bytes, 0)
         self._free: dict = {}
         self._bytes = 0
         self._lock = threading.Lock()
@@ -250,6 +250,8 @@ class Engine:
 
     def _run(self, grasps, tws, test, explore, throw, dtype, hulls, prepared, batch_size: int):
         t_start = time.perf_counter()
+        if not isinstance(throw, (bool, np.bool_)):   # "no" would be true
+            raise InvalidOptionError(f"throw must be True or False, got {throw!r}")
         tws = default_tws() if tws is None else tws
         check_options(self.contact, tws, test, explore, self.method.strategy, self.obj)
         dtype = float_dtype(dtype)
@@ -324,6 +326,17 @@ def _batch_result(obj, preps, N: int, out, conds: dict, timing: dict) -> BatchRe
         qhull_options=tuple(p.gws.qhull_options if p.gws is not None else "" for p in preps),
         messages=tuple(p.message for p in preps), conditions=conds, timing_s=timing,
         obj=obj)
+
+
+def engine_for(engines: Optional["EngineCache"], obj, contact: Optional[ContactModel],
+               method: Optional[Method]) -> "Engine":
+    """The engine of ``engines`` (default ``default_engines``) for (obj, contact, method): what
+    compute_icr and compute_icr_batch run on."""
+    if engines is None:
+        engines = default_engines
+    elif not isinstance(engines, EngineCache):
+        raise InvalidOptionError(f"engines must be an icr_jax.EngineCache, got {type(engines).__name__}")
+    return engines.get(obj, contact, method)
 
 
 class EngineCache:

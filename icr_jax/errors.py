@@ -8,8 +8,11 @@ the matching error for eager use.
 """
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Optional
+
+import numpy as np
 
 
 class ICRError(ValueError):
@@ -89,6 +92,22 @@ def check_int(name: str, value, lo: int, hi: Optional[int] = None, error: type =
         bound = f">= {lo}" if hi is None else f"in {lo}..{hi}"
         raise (error or InvalidOptionError)(f"{name} must be an integer {bound}{hint}, got {value!r}")
     return int(value)
+
+
+def real_number(value) -> Optional[float]:
+    """``value`` as a finite float if it is one real number (a Python, numpy or JAX scalar, or
+    a 0-d array; never a bool), else None: the one rule behind every real-valued parameter."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return None
+    if not isinstance(value, numbers.Real):
+        try:
+            a = np.asarray(value)
+        except Exception:   # e.g. a tracer: parameters are host values
+            return None
+        if a.ndim != 0 or a.dtype.kind not in "iuf":
+            return None
+    v = float(value)
+    return v if math.isfinite(v) else None
 
 
 def error_for(status, message: str, insphere_radius: float = float("nan"), worst_facet: int = -1,

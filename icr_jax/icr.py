@@ -354,11 +354,11 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
     Returns:
       ICRResult.
     """
-    from .engine import default_engines
+    from .engine import engine_for
     from .method import Method
 
     if not isinstance(obj, GraspObject):
         raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
     method = Method.of(method, **knobs)
-    engine = (default_engines if engines is None else engines).get(obj, contact, method)
+    engine = engine_for(engines, obj, contact, method)
     return engine.icr(grasp, tws, test, explore, throw, dtype)

@@ -197,7 +197,9 @@ def _capacity(obj: GraspObject, preps, capacity) -> Capacity:
     if not isinstance(capacity, Capacity):
         raise InvalidOptionError(f"capacity must be a kernels.Capacity, got {capacity!r}")
     for name, v in zip(Capacity._fields, capacity):
-        check_int(f"capacity.{name}", v, 1)
+        # a queue holds distinct vertex ids: more than S slots is a larger kernel shape for nothing
+        check_int(f"capacity.{name}", v, 1, obj.num_points if name == "queue" else None,
+                  hint=" (the object's vertex count S always suffices)" if name == "queue" else "")
     short = [f"{n} {need_v} > {v}" for n, need_v, v in zip(Capacity._fields[:3], need, capacity) if need_v > v]
     if short:
         raise CapacityError(f"these grasps need {need._replace(queue=capacity.queue)}, more than {capacity} "

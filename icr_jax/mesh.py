@@ -309,7 +309,7 @@ def _origin(points_file, origin, faces):
                 raise InvalidMeshError("the centre of mass is not finite (is the mesh closed?)")
             return com, "mass", ""
         raise InvalidMeshError(f"center must be 'mass', 'centroid', 'file', None or a point, got {origin!r}")
-    o = np.asarray(origin, dtype=np.float64).reshape(-1)
+    o = _as_array(origin, "a custom center", "f").reshape(-1)   # bools, strings and dicts refused
     if o.shape != (points_file.shape[1],) or not np.all(np.isfinite(o)):
         raise InvalidMeshError(f"a custom center must be a finite point of shape ({points_file.shape[1]},), got {origin!r}")
     return o, "custom", ""
@@ -323,6 +323,11 @@ def _build(points_file, normals, faces, center, name, file_map=None, file_ids=No
     faces = _as_array(faces, "faces", "i", name)
     if faces.ndim != 2 or faces.shape[1] not in (2, 3):
         raise InvalidMeshError(f"faces must have shape (F, 3) (or (E, 2) for planar rings), got {faces.shape}")
+    if points_file.ndim == 2 and points_file.shape[1] in (2, 3) and faces.shape[1] != points_file.shape[1]:
+        # triangles on a 3-D surface, edges on a planar ring: either other pairing has no meaning
+        raise InvalidMeshError(f"{points_file.shape[1]}-D points need faces of {points_file.shape[1]} vertex ids "
+                               f"({'triangles' if points_file.shape[1] == 3 else 'edges of a ring'}), got "
+                               f"faces of shape {faces.shape}")
     _validate(points_file, normals, faces, name)
     info = dict(info or {})
     with np.errstate(over="ignore", invalid="ignore"):

@@ -16,7 +16,7 @@ from typing import Optional, Union
 
 import numpy as np
 
-from .errors import InvalidMeshError, check_int
+from .errors import InvalidMeshError, check_int, real_number
 from .mesh import GraspObject, _build
 
 __all__ = ["planar_object", "ellipse", "polygon_centroid"]
@@ -76,10 +76,10 @@ def ellipse(a: float = 2.0, b: float = 1.0, n: int = 60) -> GraspObject:
     with the inward unit normal -(b cos t_k, a sin t_k) / ||.||.  The origin is the ellipse's
     centre, which is its centre of mass (``origin_kind == "mass"``).
     """
-    import numbers
-    if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in (a, b)) or \
-            not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
+    ra, rb = real_number(a), real_number(b)
+    if ra is None or rb is None or not (ra > 0 and rb > 0):
         raise InvalidMeshError(f"ellipse semi-axes must be finite and > 0, got a={a!r}, b={b!r}")
+    a, b = ra, rb
     n = check_int("n", n, 3, error=InvalidMeshError)
     t = 2.0 * np.pi * np.arange(n) / n
     pts = np.stack([a * np.cos(t), b * np.sin(t)], axis=1)

@@ -17,7 +17,7 @@ import numpy as np
 from .contact import ContactModel
 from .errors import HullError, InvalidGraspError, InvalidMeshError, InvalidOptionError, check_int
 from .gws import grasp_wrench_space
-from .icr import PreparedGrasp, check_grasp, hull_failed, prepare_grasp
+from .icr import PreparedGrasp, check_grasp, check_options, hull_failed, prepare_grasp
 from .mesh import GraspObject
 from .result import Status
 from .tws import TaskWrenchSpace
@@ -185,6 +185,7 @@ def prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWre
     (S, M, K) float64, computed here when None.
     """
     check_object(obj)
+    check_options(contact, tws, "primitive", "connected", obj=obj)   # before any table is built
     W64 = wrench_table(obj, contact) if wrenches is None else wrenches
     g = check_grasps(obj, grasps)
     ok = _rows_ok(obj, g)

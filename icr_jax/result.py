@@ -264,8 +264,9 @@ class BatchResult(_Measured):
     def result(self, i: int, throw: bool = False) -> ICRResult:
         """Grasp ``i`` as an :class:`ICRResult`; with ``throw``, its status's ICRError subclass
         (NotForceClosureError, HullError, ...) is raised where the status is not OK."""
-        from .errors import error_for
+        from .errors import check_int, error_for
 
+        i = check_int("i", i, -len(self), len(self) - 1)
         status = Status(int(self.status[i]))
         if throw and status != Status.OK:
             raise error_for(status, self.messages[i], self.insphere_radius[i])

@@ -18,7 +18,7 @@ from typing import Optional, Union
 import numpy as np
 
 from .contact import ContactModel
-from .errors import HullError, ICRError, InvalidGraspError, InvalidOptionError, check_int
+from .errors import HullError, ICRError, InvalidGraspError, InvalidOptionError, check_int, real_number
 from .gws import grasp_wrench_space, separated_from_origin
 from .icr import check_grasp, check_options, default_contact, default_tws
 from .mesh import GraspObject
@@ -40,7 +40,7 @@ def thread_count(threads=None) -> int:
     return host_threads(threads)
 
 
-def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory):
+def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max_tries, min_radius):
     check_options(contact, tws if tws is not None else default_tws(), "primitive", "connected", "auto", obj)
     if not isinstance(obj, GraspObject):
         check_grasp(obj, ())  # raises InvalidMeshError naming the type
@@ -50,6 +50,10 @@ def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory):
     check_int("count", count, 0, error=InvalidGraspError)
     if hull_memory is not None:
         check_int("hull_memory", hull_memory, 0, hint=" (bytes) or None")
+    if max_tries is not None:
+        check_int("max_tries", max_tries, 1, hint=" or None")
+    if real_number(min_radius) is None:
+        raise InvalidOptionError(f"min_radius must be a finite number, got {min_radius!r}")
 
 
 def _check_wrenches(obj, contact, W) -> np.ndarray:
@@ -94,7 +98,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
       ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
     """
     contact = default_contact() if contact is None else contact
-    _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory)
+    _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max_tries, min_radius)
     threads = thread_count(threads)
     budget = np.inf if hull_memory is None else int(hull_memory)
     W64 = wrench_table(obj, contact) if wrenches is None else _check_wrenches(obj, contact, wrenches)

@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import math
-import numbers
 from typing import Union
 
 import numpy as np
 
-from .errors import InvalidTaskError
+from .errors import InvalidTaskError, real_number
 
 __all__ = ["SphereTWS", "InsphereTWS", "DiscreteTWS", "TaskWrenchSpace", "epsilon"]
 
@@ -27,11 +25,10 @@ class SphereTWS:
     radius: float
 
     def __post_init__(self):
-        r = self.radius
-        if (isinstance(r, (bool, np.bool_)) or not isinstance(r, numbers.Real) or not math.isfinite(float(r))
-                or float(r) < 0):
-            raise InvalidTaskError(f"SphereTWS radius must be a finite number >= 0, got {r!r}")
-        object.__setattr__(self, "radius", float(r))
+        r = real_number(self.radius)
+        if r is None or r < 0:
+            raise InvalidTaskError(f"SphereTWS radius must be a finite number >= 0, got {self.radius!r}")
+        object.__setattr__(self, "radius", r)
 
     def describe(self) -> dict:
         return {"kind": "sphere", "radius": float(self.radius)}
@@ -44,11 +41,10 @@ class InsphereTWS:
     scale: float = 0.75
 
     def __post_init__(self):
-        c = self.scale
-        if (isinstance(c, (bool, np.bool_)) or not isinstance(c, numbers.Real) or not math.isfinite(float(c))
-                or not 0 <= float(c) <= 1):
-            raise InvalidTaskError(f"InsphereTWS scale must be a number in [0, 1], got {c!r}")
-        object.__setattr__(self, "scale", float(c))
+        c = real_number(self.scale)
+        if c is None or not 0 <= c <= 1:
+            raise InvalidTaskError(f"InsphereTWS scale must be a number in [0, 1], got {self.scale!r}")
+        object.__setattr__(self, "scale", c)
 
     def describe(self) -> dict:
         return {"kind": "insphere", "scale": float(self.scale)}

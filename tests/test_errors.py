@@ -92,6 +92,8 @@ def _mesh_case(kind, P, N, F):
         N = None
     elif kind == "at_origin":
         P = np.zeros_like(P)
+    elif kind == "edge_faces":
+        F = F[:, :2]
     return P, N, F
 
 
@@ -119,6 +121,7 @@ def _mesh_case(kind, P, N, F):
     ("none_points", ["points", "None"]),
     ("none_normals", ["normals"]),
     ("at_origin", ["coincide", "lambda"]),
+    ("edge_faces", ["3-D points", "(320, 2)"]),     # a planar ring's edges on a 3-D surface
 ])
 def test_from_arrays_names_the_problem(sphere, kind, needles):
     P, N, F = _mesh_case(kind, *sphere)
@@ -136,6 +139,9 @@ def test_from_arrays_accepts_integer_valued_float_faces_and_numpy_scalars(sphere
     ("middle", ["center", "'middle'"]),
     ([1.0, 2.0], ["(3,)", "[1.0, 2.0]"]),
     ([np.nan, 0.0, 0.0], ["finite", "nan"]),
+    (["a", "b", "c"], ["center", "real numbers"]),
+    ({}, ["center"]),
+    (np.array([True, False, True]), ["center", "bool"]),   # not the point (1, 0, 1)
 ])
 def test_bad_centres(sphere, center, needles):
     raises(icr.InvalidMeshError, lambda: icr.from_arrays(*sphere, center=center), *needles)
@@ -557,6 +563,37 @@ def test_integer_arguments_accept_numpy_integers():
     c = icr.Frictional(mu=0.5, edges=np.int64(6))
     assert c.edges == 6 and type(c.edges) is int
     assert icr.random_grasps(data.cup(), n_fingers=np.int32(4), count=np.int64(1)).shape == (1, 4)
+
+
+@pytest.mark.parametrize("kw, needles", [
+    (dict(max_tries=0.5), ["max_tries", "0.5"]), (dict(max_tries=True), ["max_tries", "True"]),
+    (dict(max_tries=-5), ["max_tries", "-5"]), (dict(min_radius="x"), ["min_radius", "'x'"]),
+    (dict(min_radius=float("nan")), ["min_radius", "nan"]),
+])
+def test_random_grasps_tries_and_radius(cup, kw, needles):
+    raises(icr.InvalidOptionError, lambda: icr.random_grasps(cup, **kw), *needles)
+
+
+def test_real_parameters_take_numpy_and_jax_scalars():
+    import jax.numpy as jnp
+    for mu in (np.float32(0.5), np.array(0.5), jnp.float32(0.5)):
+        assert icr.Frictional(mu=mu, edges=6).mu == 0.5
+    assert icr.SphereTWS(np.array(1e-3)).radius == pytest.approx(1e-3)
+    raises(icr.InvalidContactError, lambda: icr.Frictional(mu=np.array([0.5])), "mu")
+    raises(icr.InvalidTaskError, lambda: icr.InsphereTWS(np.bool_(True)), "scale")
+
+
+def test_call_options_of_the_wrong_kind(cup):
+    from icr_jax.preparation import prepare_batch
+    g = [list(data.CUP_GRASP)]
+    raises(icr.InvalidOptionError, lambda: icr.compute_icr(cup, g[0], engines={}), "EngineCache", "dict")
+    raises(icr.InvalidOptionError, lambda: icr.compute_icr_batch(cup, g, throw="no"), "throw", "'no'")
+    raises(icr.InvalidOptionError, lambda: icr.EngineCache(buffer_bytes="x"), "buffer_bytes")
+    raises(icr.InvalidContactError, lambda: prepare_batch(cup, g, 0.5, icr.InsphereTWS()), "0.5")
+    b = icr.compute_icr_batch(cup, g)
+    assert b.result(-1).grasp.tolist() == g[0]
+    for i in (True, 1.0, 1, -2):
+        raises(icr.InvalidOptionError, lambda: b.result(i), "i must be an integer in -1..0")
 
 
 def test_random_grasps_bad_object():

@@ -175,6 +175,8 @@ def test_capacity_too_small_names_the_need(cup):
         kernels.prepare(cup, g, SMALL, TWS, capacity=need._replace(facets=10))
     with pytest.raises(icr.InvalidOptionError, match="capacity.queue"):
         kernels.prepare(cup, g, SMALL, TWS, capacity=need._replace(queue=0))
+    with pytest.raises(icr.InvalidOptionError, match=f"capacity.queue must be an integer in 1..{cup.num_points}"):
+        kernels.prepare(cup, g, SMALL, TWS, capacity=need._replace(queue=cup.num_points + 1))
     with pytest.raises(icr.InvalidOptionError, match="kernels.Capacity"):
         kernels.prepare(cup, g, SMALL, TWS, capacity=(9, 64, 512, 100))
 
