@@ -56,8 +56,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="without Dask: chunks computed at once in this process (speed only; default 2 on "
                         "two or more CPUs, else 1; 1 keeps each chunk's timing file its own)")
     g.add_argument("--host-devices", type=_number("int", 1), default=None, metavar="N", dest="host_devices",
-                   help=f"without Dask: split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process; speed only. "
-                        "Default: the CPUs this process may use; 1 turns it off")
+                   help=f"split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process and in the "
+                        "--workers it starts; speed only. Default: the CPUs this process may use; 1 turns it off")
     g.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
                    help="a progress bar on stderr, a line per chunk, or nothing (default: bar on a "
                         "terminal, else lines)")
@@ -128,9 +128,6 @@ def _check_mode(args) -> None:
     elif args.parallel is not None:
         raise CLIError("--parallel is for a sweep in this process; with --workers or --scheduler each "
                        "worker computes one chunk at a time")
-    elif args.host_devices is not None:
-        raise CLIError("--host-devices splits this process's CPU; with --workers or --scheduler the chunks "
-                       "run on the Dask workers (one single-threaded worker per core)")
 
 
 def _client(args):
@@ -145,10 +142,11 @@ def _client(args):
 
 def _run(args: argparse.Namespace) -> int:
     _check_mode(args)                   # a refused command changes nothing in the process
-    if args.workers is None and args.scheduler is None:
-        # before anything starts JAX's backend; not with Dask: the LocalCluster's worker processes
-        # would inherit the flag, and each would spread its kernels over every core
-        split_host_cpu(args.host_devices)
+    # before anything starts JAX's backend.  The LocalCluster's worker processes (--workers)
+    # inherit the flag on purpose: each worker's kernels spread over the cores, which the other
+    # workers leave idle while they draw grasps or compile (faster than one device per worker:
+    # bench/README.md, "Sweeps on Dask")
+    split_host_cpu(args.host_devices)
     from .sweep import run_sweep
 
     enable_x64_if(args)
