@@ -21,7 +21,7 @@ from typing import Union
 
 import numpy as np
 
-from .errors import InvalidContactError, check_int, real_number
+from .errors import InvalidContactError, check_bool, check_int, real_number
 
 __all__ = ["Frictionless", "Frictional", "SoftFinger", "ContactModel"]
 
@@ -99,9 +99,7 @@ class Frictional:
         _set(self, "force", _check_force(self.force))
         _set(self, "edges", check_int("edges", self.edges, 2, MAX_EDGES, InvalidContactError,
                                       " (>= 3 for a 3-D object)"))
-        if not isinstance(self.centre_wrench, (bool, np.bool_)):
-            raise InvalidContactError(f"centre_wrench must be True or False, got {self.centre_wrench!r}")
-        _set(self, "centre_wrench", bool(self.centre_wrench))
+        _set(self, "centre_wrench", check_bool("centre_wrench", self.centre_wrench, InvalidContactError))
 
     @property
     def kind(self) -> str:

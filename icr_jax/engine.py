@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from .contact import ContactModel
-from .errors import CapacityError, InvalidOptionError, check_int
+from .errors import CapacityError, InvalidOptionError, check_bool, check_int
 from .icr import (check_grasp, check_options, conditions, default_contact, default_tws, device_tables,
                   float_dtype, raise_for)
 from .method import DEFAULT_BATCH_SIZE, Method
@@ -250,8 +250,7 @@ class Engine:
 
     def _run(self, grasps, tws, test, explore, throw, dtype, hulls, prepared, batch_size: int):
         t_start = time.perf_counter()
-        if not isinstance(throw, (bool, np.bool_)):   # "no" would be true
-            raise InvalidOptionError(f"throw must be True or False, got {throw!r}")
+        check_bool("throw", throw)
         tws = default_tws() if tws is None else tws
         check_options(self.contact, tws, test, explore, self.method.strategy, self.obj)
         dtype = float_dtype(dtype)

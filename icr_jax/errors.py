@@ -80,34 +80,51 @@ class SweepError(ICRError):
     """A sweep folder holds a sweep with other arguments, or files that cannot be read (icr_jax.sweep)."""
 
 
+def _scalar(value, kinds: str) -> bool:
+    """Whether ``value`` is one number of the numpy kinds ``kinds`` (a Python, numpy or JAX
+    scalar, or a 0-d array), never a bool or a string."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return False
+    if isinstance(value, numbers.Integral if kinds == "iu" else numbers.Real):
+        return True
+    try:
+        a = np.asarray(value)
+    except Exception:   # e.g. a tracer: parameters are host values
+        return False
+    return a.ndim == 0 and a.dtype.kind in kinds
+
+
 def check_int(name: str, value, lo: int, hi: Optional[int] = None, error: type = None, hint: str = "") -> int:
     """``value`` as an int, or ``error`` (default InvalidOptionError) naming ``name`` unless it is
     an integer in lo..hi (``hi`` None: no upper bound); ``hint`` is added to the message.
 
     The one integer-argument rule: bools are refused (``True`` is an int to Python, never a
-    count to a user), numpy integers accepted."""
-    ok = (not isinstance(value, bool) and isinstance(value, numbers.Integral)
-          and value >= lo and (hi is None or value <= hi))
-    if not ok:
+    count to a user); numpy and JAX integers and 0-d integer arrays are taken."""
+    if not (_scalar(value, "iu") and lo <= int(value) and (hi is None or int(value) <= hi)):
         bound = f">= {lo}" if hi is None else f"in {lo}..{hi}"
         raise (error or InvalidOptionError)(f"{name} must be an integer {bound}{hint}, got {value!r}")
     return int(value)
 
 
-def real_number(value) -> Optional[float]:
-    """``value`` as a finite float if it is one real number (a Python, numpy or JAX scalar, or
-    a 0-d array; never a bool), else None: the one rule behind every real-valued parameter."""
-    if isinstance(value, (bool, np.bool_, str, bytes)):
+def real_number(value, finite: bool = True) -> Optional[float]:
+    """``value`` as a float if it is one real number (as :func:`check_int` takes integers: never
+    a bool) and not nan (nor infinite, with ``finite``), else None: the one rule behind every
+    real-valued parameter."""
+    if not _scalar(value, "iuf"):
         return None
-    if not isinstance(value, numbers.Real):
-        try:
-            a = np.asarray(value)
-        except Exception:   # e.g. a tracer: parameters are host values
-            return None
-        if a.ndim != 0 or a.dtype.kind not in "iuf":
-            return None
-    v = float(value)
-    return v if math.isfinite(v) else None
+    try:
+        v = float(value)
+    except OverflowError:   # an int beyond any float
+        return None
+    return v if (math.isfinite(v) if finite else not math.isnan(v)) else None
+
+
+def check_bool(name: str, value, error: type = None) -> bool:
+    """``value`` as a bool, or ``error`` (default InvalidOptionError) unless it is True or False
+    (a numpy bool included): "no" or 0 is not a flag."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise (error or InvalidOptionError)(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def error_for(status, message: str, insphere_radius: float = float("nan"), worst_facet: int = -1,

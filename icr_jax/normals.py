@@ -25,6 +25,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .graph import edge_graph
+
 __all__ = ["POLICIES", "angle_weighted_normals", "bodies", "orientation", "Orientation", "surface_centroid",
            "inward_geometry", "face_areas", "choose_normals", "Chosen",
            "all_closed", "centre_of_mass"]
@@ -198,7 +200,7 @@ def centre_of_mass(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     import trimesh
 
     f = np.asarray(faces, np.int64)
-    indptr, indices = _graph_of(f, len(points))
+    indptr, indices = edge_graph(f, len(points))
     nb, body = bodies(indptr, indices)
     if nb > 1:
         fb = body[f[:, 0]]
@@ -206,12 +208,6 @@ def centre_of_mass(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
         if (signs != signs[0]).any():
             f = np.where((signs[fb] < 0)[:, None], f[:, ::-1], f)
     return np.asarray(trimesh.Trimesh(points, f, process=False).center_mass, dtype=np.float64)
-
-
-def _graph_of(faces, S):
-    from .mesh import edge_graph
-
-    return edge_graph(faces, S)
 
 
 def surface_centroid(points: np.ndarray, faces: np.ndarray) -> np.ndarray:

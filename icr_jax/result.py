@@ -55,21 +55,24 @@ class _Measured:
 
 
 class _Static:
-    """A static pytree field, hashable and compared by value: dicts (JSON-ready parameters) by
-    their canonical JSON, strings, numbers, enums and tuples of them as themselves, anything else
-    (a hull, an object) by identity (a hull's arrays cannot be compared for a tree's equality)."""
+    """A static pytree field, hashable and compared by value: a JSON-ready dict (the parameters)
+    by its canonical JSON, None, a string, a Python number, an enum or a tuple of strings and
+    Python numbers as itself; anything else (a hull, an object, a dict that is not JSON) by
+    identity, which is never stale: a hull's arrays cannot be compared for a tree's equality."""
 
     __slots__ = ("value", "key")
 
     def __init__(self, value):
         self.value = value
+        self.key = ("id", id(value))
         if isinstance(value, dict):
-            self.key = ("json", json.dumps(value, sort_keys=True, default=repr))
-        elif value is None or isinstance(value, (str, int, float, enum.Enum)) or (
-                isinstance(value, tuple) and all(isinstance(v, (str, int, float)) for v in value)):
+            try:
+                self.key = ("json", json.dumps(value, sort_keys=True, allow_nan=True))
+            except (TypeError, ValueError):
+                pass
+        elif value is None or type(value) in (str, int, float) or isinstance(value, enum.Enum) or (
+                isinstance(value, tuple) and all(type(v) in (str, int, float) for v in value)):
             self.key = ("value", value)
-        else:
-            self.key = ("id", id(value))
 
     def __eq__(self, other):
         return isinstance(other, _Static) and self.key == other.key and (
@@ -88,22 +91,25 @@ def _leaf(v):
 
 def _pytree(cls, meta: tuple):
     """Register dataclass ``cls`` as a pytree: the fields in ``meta`` static (:class:`_Static`),
-    ``timing_s`` a dict of leaves, every other field a leaf."""
-    data = tuple(f.name for f in dataclasses.fields(cls) if f.name not in meta and f.name != "timing_s")
+    every other field a child (``timing_s`` a dict of leaves, sorted by key as JAX's dicts are),
+    with attribute key paths (``.masks``, ``.timing_s['total']``)."""
+    data = tuple(f.name for f in dataclasses.fields(cls) if f.name not in meta)
+    keys = tuple(jax.tree_util.GetAttrKey(n) for n in data)
+
+    def children(r):
+        return [{k: _leaf(v) for k, v in r.timing_s.items()} if n == "timing_s" else _leaf(getattr(r, n))
+                for n in data]
+
+    def flatten_with_keys(r):
+        return list(zip(keys, children(r))), tuple(_Static(getattr(r, n)) for n in meta)
 
     def flatten(r):
-        t = r.timing_s
-        leaves = [_leaf(getattr(r, n)) for n in data] + [_leaf(t[k]) for k in t]
-        return leaves, (tuple(t), tuple(_Static(getattr(r, n)) for n in meta))
+        return children(r), tuple(_Static(getattr(r, n)) for n in meta)
 
-    def unflatten(aux, leaves):
-        keys, static = aux
-        leaves = list(leaves)
-        kw = dict(zip(data, leaves[:len(data)]), timing_s=dict(zip(keys, leaves[len(data):])))
-        kw.update((n, s.value) for n, s in zip(meta, static))
-        return cls(**kw)
+    def unflatten(static, kids):
+        return cls(**dict(zip(data, kids)), **{n: s.value for n, s in zip(meta, static)})
 
-    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
     return cls
 
 
@@ -264,9 +270,10 @@ class BatchResult(_Measured):
     def result(self, i: int, throw: bool = False) -> ICRResult:
         """Grasp ``i`` as an :class:`ICRResult`; with ``throw``, its status's ICRError subclass
         (NotForceClosureError, HullError, ...) is raised where the status is not OK."""
-        from .errors import check_int, error_for
+        from .errors import check_bool, check_int, error_for
 
         i = check_int("i", i, -len(self), len(self) - 1)
+        throw = check_bool("throw", throw)
         status = Status(int(self.status[i]))
         if throw and status != Status.OK:
             raise error_for(status, self.messages[i], self.insphere_radius[i])

@@ -52,8 +52,8 @@ def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max
         check_int("hull_memory", hull_memory, 0, hint=" (bytes) or None")
     if max_tries is not None:
         check_int("max_tries", max_tries, 1, hint=" or None")
-    if real_number(min_radius) is None:
-        raise InvalidOptionError(f"min_radius must be a finite number, got {min_radius!r}")
+    if real_number(min_radius, finite=False) is None:   # -inf keeps every hull
+        raise InvalidOptionError(f"min_radius must be a number (not nan), got {min_radius!r}")
 
 
 def _check_wrenches(obj, contact, W) -> np.ndarray:

@@ -32,7 +32,6 @@ one process, on any number of workers, or was killed and resumed.
 from __future__ import annotations
 
 import dataclasses
-import glob
 import itertools
 import math
 import os
@@ -47,10 +46,9 @@ from .errors import InvalidMeshError, InvalidOptionError, SweepError, check_int
 from .mesh import GraspObject
 from .method import Method
 from .result import Status
-from .sweep_files import (FORMAT, HEADER, SUMMARY, SweepResult, SweepResults, folder_path,
-                          atomic_write, check_chunk, chunk_arrived, chunk_name, canonical_json, differences,
-                          load_sweep, object_fingerprint, read_header, summary_of, sweep_id,
-                          write_timing)
+from .sweep_files import (FORMAT, SUMMARY, SweepResult, SweepResults, atomic_write, canonical_json,
+                          check_chunk, chunk_arrived, chunk_name, folder_path, load_sweep, object_fingerprint,
+                          open_folder, summary_of, sweep_id, write_timing)
 from .tws import TaskWrenchSpace
 
 __all__ = ["run_sweep", "load_sweep", "Condition", "grid", "chunk_seed", "ChunkRunner", "SweepResult",
@@ -340,36 +338,6 @@ def _conditions(obj, conditions, contact, tws, test, explore) -> list:
     return conditions
 
 
-def _open_folder(out: str, args: dict, say) -> None:
-    """Create ``out`` with its header, or check that its header holds these arguments.
-
-    Nothing in a folder that is refused is touched; the temporary files of a killed run are
-    removed only once the folder is this sweep's."""
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise SweepError(f"--out {out} exists and is not a folder")
-    os.makedirs(out, exist_ok=True)
-    hpath = os.path.join(out, HEADER)
-    if os.path.exists(hpath):
-        diff = differences(read_header(out)["arguments"], args)
-        if diff:
-            raise SweepError(f"{out} holds a sweep with other arguments; use another --out or the same "
-                             f"arguments to resume. Differences: " + "; ".join(diff))
-        say(f"resuming the sweep in {out}")
-    else:
-        # chunk files without a header belong to no known sweep: adopting them would mix sweeps
-        strays = sorted(glob.glob(os.path.join(out, "chunk-*.json")))
-        if strays:
-            raise SweepError(f"{out} holds chunk files ({os.path.basename(strays[0])}, ...) but no {HEADER}: "
-                             f"use an empty folder, or the folder of the sweep they came from")
-    for tmp in glob.glob(os.path.join(out, ".*.tmp-*")):  # left by a killed run
-        try:
-            os.remove(tmp)
-        except OSError:  # pragma: no cover
-            pass
-    if not os.path.exists(hpath):
-        atomic_write(hpath, canonical_json({"format": FORMAT, "arguments": args}, pretty=True).encode())
-
-
 def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] = None, count: int = 1,
               n_fingers: int = 4, seed: int = 0, contact=None, tws=None, test: str = "primitive",
               explore: str = "connected", chunk_size: int = 64, dtype=None,
@@ -395,8 +363,9 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
         (atomically, as the driver would), so ``out`` must be storage they share with this
         process, at the same path; the driver checks each file and writes the timing files.
       zone_rows: the kernels' zone capacity (:func:`compute_regions`; default "chunk"); speed only.
-      batch_kwargs: further keywords for ``compute_icr_batch`` (``threads``, ``lanes``, ...); they
-        change speed, not results, and are not part of the sweep's identity.
+      batch_kwargs: ``compute_icr_batch``'s implementation keywords: ``method=``, ``engines=``
+        and the :class:`icr_jax.Method` fields (``threads``, ``lanes``, ...); they change speed,
+        not results, and are not part of the sweep's identity (anything else is refused).
     Raises:
       SweepError: ``out`` holds a sweep with other arguments or of an older format, or files it
         cannot read.
@@ -410,7 +379,7 @@ def run_sweep(obj: GraspObject, out, conditions: Optional[Sequence[Condition]] =
     args = _checked_arguments(obj, conditions, count, n_fingers, seed, chunk_size, dtype)
     say = progress or (lambda line: None)
     out = folder_path(out)
-    _open_folder(out, args, say)   # after every check: a refused call leaves no header behind
+    open_folder(out, args, say)   # after every check: a refused call leaves no header behind
 
     sid = sweep_id(args)
     n_chunks = -(-args["count"] // args["chunk_size"])

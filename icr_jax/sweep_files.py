@@ -6,6 +6,7 @@ lists of records one per line), so equal contents are equal bytes.
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import json
 import math
@@ -159,33 +160,77 @@ def read_header(out: str) -> dict:
     lacking = [k for k in HEADER_KEYS if k not in a] if isinstance(a, dict) else list(HEADER_KEYS)
     if lacking:
         raise SweepError(f"{hpath} is damaged: its arguments lack {', '.join(lacking)}")
+    counts_ok = all(type(a[k]) is int and a[k] >= 1 for k in ("count", "chunk_size", "fingers", "num_vertices"))
+    conds, groups = a["conditions"], a["groups"]
+    groups_ok = isinstance(conds, list) and isinstance(groups, list) and all(
+        isinstance(m, list) and _ids_ok(m, len(conds)) for m in groups)
+    if not (counts_ok and groups_ok):
+        raise SweepError(f"{hpath} is damaged: its counts are not integers >= 1, or its groups do not "
+                         f"name its conditions")
     return header
 
 
-def _is_int(x, lo: int, hi: int) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool) and lo <= x < hi
+def open_folder(out: str, args: dict, say) -> None:
+    """Create ``out`` with its header, or check that its header holds these arguments.
+
+    Nothing in a folder that is refused is touched; the temporary files of a killed run are
+    removed only once the folder is this sweep's."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise SweepError(f"--out {out} exists and is not a folder")
+    os.makedirs(out, exist_ok=True)
+    hpath = os.path.join(out, HEADER)
+    if os.path.exists(hpath):
+        diff = differences(read_header(out)["arguments"], args)
+        if diff:
+            raise SweepError(f"{out} holds a sweep with other arguments; use another --out or the same "
+                             f"arguments to resume. Differences: " + "; ".join(diff))
+        say(f"resuming the sweep in {out}")
+    else:
+        # chunk files without a header belong to no known sweep: adopting them would mix sweeps
+        strays = sorted(glob.glob(os.path.join(out, "chunk-*.json")))
+        if strays:
+            raise SweepError(f"{out} holds chunk files ({os.path.basename(strays[0])}, ...) but no {HEADER}: "
+                             f"use an empty folder, or the folder of the sweep they came from")
+    for tmp in glob.glob(os.path.join(out, ".*.tmp-*")):  # left by a killed run
+        try:
+            os.remove(tmp)
+        except OSError:  # pragma: no cover
+            pass
+    if not os.path.exists(hpath):
+        atomic_write(hpath, canonical_json({"format": FORMAT, "arguments": args}, pretty=True).encode())
 
 
 def _is_num(x) -> bool:
     return x is None or (isinstance(x, (int, float)) and not isinstance(x, bool))
 
 
+RECORD_KEYS = ("condition", "index", "status", "message", "regions", "sizes", "insphere_radius",
+               "tws_radius", "qhull_options")
+_LABELS = frozenset(s.label for s in Status)
+
+
+def _ids_ok(ids, S: int) -> bool:
+    """Whether ``ids`` is a list of JSON integers (Python ints, not bools) in 0..S-1."""
+    return isinstance(ids, list) and all(type(v) is int for v in ids) and (not ids or (min(ids) >= 0 and max(ids) < S))
+
+
 def _record_problem(r, N: int, S: int) -> Optional[str]:
     """Why ``r`` is not a well-formed result record of N fingers on S vertices; None if it is."""
     if not isinstance(r, dict):
         return "a record is not an object"
-    if r.get("status") not in {s.label for s in Status}:
-        return f"a record has the unknown status {r.get('status')!r}"
-    regions, sizes = r.get("regions"), r.get("sizes")
+    lacking = [k for k in RECORD_KEYS if k not in r]
+    if lacking:
+        return f"a record lacks {', '.join(lacking)}"
+    if not (isinstance(r["status"], str) and r["status"] in _LABELS):
+        return f"a record has the unknown status {r['status']!r}"
+    regions, sizes = r["regions"], r["sizes"]
     if not (isinstance(regions, list) and len(regions) == N and isinstance(sizes, list) and len(sizes) == N):
         return f"a record lacks its {N} regions or sizes"
-    for reg, n in zip(regions, sizes):
-        if not (isinstance(reg, list) and _is_int(n, 0, S + 1) and n == len(reg)
-                and all(_is_int(v, 0, S) for v in reg)):
-            return "a record's regions and sizes do not agree or name no vertex"
-    if not (isinstance(r.get("message"), str) and _is_num(r.get("insphere_radius"))
-            and _is_num(r.get("tws_radius")) and isinstance(r.get("qhull_options", ""), (str, type(None)))):
-        return "a record lacks fields"
+    if not all(_ids_ok(reg, S) and type(n) is int and n == len(reg) for reg, n in zip(regions, sizes)):
+        return "a record's regions and sizes do not agree or name no vertex"
+    if not (isinstance(r["message"], str) and _is_num(r["insphere_radius"]) and _is_num(r["tws_radius"])
+            and isinstance(r["qhull_options"], str)):
+        return "a record's message, radii or Qhull options are not a string and numbers"
     return None
 
 
@@ -205,7 +250,7 @@ def _chunk_problem(p, args: dict, sid: str, g: int, k: int) -> Optional[str]:
     grasps, results = p.get("grasps"), p.get("results")
     if not (isinstance(grasps, list) and len(grasps) == n and isinstance(results, list)):
         return "its grasps or records are not those of the chunk"
-    if not all(isinstance(row, list) and len(row) == N and all(_is_int(v, 0, S) for v in row) for row in grasps):
+    if not all(_ids_ok(row, S) and len(row) == N for row in grasps):
         return f"a grasp is not {N} vertex ids"
     for r in results:
         why = _record_problem(r, N, S)

@@ -384,7 +384,7 @@ def test_bad_grasps(cup, grasp, needles):
     ([[1, 2], [3]], ["rectangular"]), ([10 ** 6], ["1000000", "out of range"]), ([-1], ["-1"]),
 ])
 def test_vertex_id_conversions_refuse_what_is_not_an_id(cup, ids, needles):
-    """to_file_ids and to_object_ids follow check_grasp's rule (they cast silently before)."""
+    """to_file_ids and to_object_ids follow check_grasp's rule: nothing is cast silently."""
     for convert in (cup.to_file_ids, cup.to_object_ids):
         raises(icr.InvalidGraspError, lambda: convert(ids), *needles)
     np.testing.assert_array_equal(cup.to_object_ids(cup.to_file_ids([5.0, np.int32(7)])), [5, 7])
@@ -574,6 +574,11 @@ def test_random_grasps_tries_and_radius(cup, kw, needles):
     raises(icr.InvalidOptionError, lambda: icr.random_grasps(cup, **kw), *needles)
 
 
+def test_random_grasps_min_radius_minus_infinity_keeps_every_hull(cup):
+    g = icr.random_grasps(cup, count=3, seed=4, min_radius=-np.inf)
+    assert g.shape == (3, 4)
+
+
 def test_real_parameters_take_numpy_and_jax_scalars():
     import jax.numpy as jnp
     for mu in (np.float32(0.5), np.array(0.5), jnp.float32(0.5)):
@@ -591,7 +596,10 @@ def test_call_options_of_the_wrong_kind(cup):
     raises(icr.InvalidOptionError, lambda: icr.EngineCache(buffer_bytes="x"), "buffer_bytes")
     raises(icr.InvalidContactError, lambda: prepare_batch(cup, g, 0.5, icr.InsphereTWS()), "0.5")
     b = icr.compute_icr_batch(cup, g)
-    assert b.result(-1).grasp.tolist() == g[0]
+    import jax.numpy as jnp
+    for i in (-1, np.int32(0), np.array(0), jnp.int32(0)):   # what indexing takes, bools apart
+        assert b.result(i).grasp.tolist() == g[0]
+    raises(icr.InvalidOptionError, lambda: b.result(0, throw="no"), "throw", "'no'")
     for i in (True, 1.0, 1, -2):
         raises(icr.InvalidOptionError, lambda: b.result(i), "i must be an integer in -1..0")
 

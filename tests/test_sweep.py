@@ -307,7 +307,11 @@ def test_folders_that_are_not_this_sweeps_are_refused_untouched(tmp_path):
     with pytest.raises(SweepError, match="chunk files .* but no header.json"):
         sweep.run_sweep(cup, stray, count=2, chunk_size=2)
     assert _tree(stray) == before
-    for arguments, needle in ((5, "lack count"), ({"count": 2}, "lack chunk_size")):
+    for arguments, needle in ((5, "lack count"), ({"count": 2}, "lack chunk_size"),
+                              (dict(count=2, chunk_size=2, fingers=4, num_vertices=9, conditions=[], groups=5),
+                               "groups do not name"),
+                              (dict(count=2.0, chunk_size=2, fingers=4, num_vertices=9, conditions=[], groups=[]),
+                               "counts are not integers")):
         bad = tmp_path / f"bad{len(str(arguments))}"
         bad.mkdir()
         (bad / "header.json").write_text(json.dumps({"format": sweep.FORMAT, "arguments": arguments}))
@@ -323,11 +327,15 @@ def test_folders_that_are_not_this_sweeps_are_refused_untouched(tmp_path):
 
 
 @pytest.mark.parametrize("damage, needle", [
-    (lambda p: p["results"][0].pop("sizes"), "regions or sizes"),
+    (lambda p: p["results"][0].pop("sizes"), "lacks sizes"),
     (lambda p: p["results"][1].update(status="bogus"), "unknown status 'bogus'"),
     (lambda p: p["results"][0].update(sizes=[s + 1 for s in p["results"][0]["sizes"]]), "do not agree"),
     (lambda p: p["grasps"][0].pop(), "not 4 vertex ids"),
     (lambda p: p["grasps"][1].__setitem__(0, 10 ** 6), "not 4 vertex ids"),
+    (lambda p: p["results"][0].pop("insphere_radius"), "lacks insphere_radius"),
+    (lambda p: p["results"][2].pop("qhull_options"), "lacks qhull_options"),
+    (lambda p: p["results"][0].update(status=["ok"]), r"unknown status \['ok'\]"),
+    (lambda p: p["results"][0]["regions"][0].append(True), "do not agree"),
 ])
 def test_damaged_chunks_are_named_by_load_sweep_and_recomputed(reference, tmp_path, damage, needle):
     out = tmp_path / "damaged"
@@ -514,7 +522,7 @@ def test_discrete_tws_of_the_same_size_are_told_apart():
 @pytest.mark.slow   # a sweep
 def test_grid_of_discrete_tws_of_the_same_size(tmp_path):
     """Two discrete TWS with as many wrenches, on the same grasps: each condition gets its own
-    zones (they once shared one set) and compute_icr_batch's regions."""
+    zones and compute_icr_batch's regions."""
     E = np.vstack([np.eye(6), -np.eye(6)])
     cup, c = data.cup(), icr.Frictional(mu=0.5, edges=6)
     tws = [icr.DiscreteTWS(1e-4 * E), icr.DiscreteTWS(3e-3 * E)]
