@@ -31,7 +31,7 @@ from .icr import (check_grasp, check_options, conditions, default_contact, defau
                   float_dtype, raise_for)
 from .method import DEFAULT_BATCH_SIZE, Method
 from .preparation import check_grasps, check_object, check_prepared, host_threads, prepare_stream
-from .result import BatchResult, ICRResult, Status
+from .result import BatchResult, ICRResult, Status, seconds
 from .runner import Runner, ShapeRegistry
 from .schedule import NATIVE_BATCH, Schedule
 from .tws import TaskWrenchSpace
@@ -229,7 +229,7 @@ class Engine:
         # one grasp: a one-grasp kernel call, where the Method leaves the batch size open
         batch, preps = self._run(g[None], tws, test, explore, throw, dtype, None, None, self.method.batch_size or 1)
         r = batch.result(0)
-        timing = dict(batch.timing_s, hull=preps[0].seconds, total=time.perf_counter() - t0)
+        timing = seconds(dict(batch.timing_s, hull=preps[0].seconds, total=time.perf_counter() - t0))
         timing.pop("compile", None)
         return ICRResult(**{**{f: getattr(r, f) for f in r.__dataclass_fields__}, "timing_s": timing,
                             "gws": preps[0].gws})
@@ -263,8 +263,8 @@ class Engine:
             preps, out, plan, t_hull = self._drive(runner, stream, device, len(g), throw, t0,
                                                    self._batch_size(runner, batch_size))
         self.last_calls = tuple(plan.calls)
-        timing = {"hull": t_hull, "kernel": runner.t_kernel, "host": runner.t_host,
-                  "compile": runner.t_compile, "total": time.perf_counter() - t_start}
+        timing = seconds({"hull": t_hull, "kernel": runner.t_kernel, "host": runner.t_host,
+                          "compile": runner.t_compile, "total": time.perf_counter() - t_start})
         conds = conditions(self.obj, self.contact, tws, test, explore, dtype)
         conds["num_grasps"] = len(g)
         return _batch_result(self.obj, preps, g.shape[1], out, conds, timing), preps

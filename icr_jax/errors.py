@@ -81,17 +81,18 @@ class SweepError(ICRError):
 
 
 def _scalar(value, kinds: str) -> bool:
-    """Whether ``value`` is one number of the numpy kinds ``kinds`` (a Python, numpy or JAX
-    scalar, or a 0-d array), never a bool or a string."""
-    if isinstance(value, (bool, np.bool_, str, bytes)):
-        return False
-    if isinstance(value, numbers.Integral if kinds == "iu" else numbers.Real):
-        return True
+    """Whether ``value`` is one value of the numpy kinds ``kinds`` ("iu" integers, "iuf" reals,
+    "b" bools): a Python number, a numpy or JAX scalar, or a 0-d array.  Python bools count as
+    bools only; numpy scalars and arrays are judged by their dtype (a timedelta64 is no integer)."""
+    if type(value) in (bool, int, float):
+        return {bool: "b", int: "i", float: "f"}[type(value)] in kinds
+    if not isinstance(value, (np.generic, np.ndarray)) and isinstance(value, numbers.Real) and "f" in kinds:
+        return True   # e.g. fractions.Fraction
     try:
         a = np.asarray(value)
     except Exception:   # e.g. a tracer: parameters are host values
         return False
-    return a.ndim == 0 and a.dtype.kind in kinds
+    return a.ndim == 0 and a.dtype.kind in kinds and not np.ma.is_masked(value)
 
 
 def check_int(name: str, value, lo: int, hi: Optional[int] = None, error: type = None, hint: str = "") -> int:
@@ -100,7 +101,11 @@ def check_int(name: str, value, lo: int, hi: Optional[int] = None, error: type =
 
     The one integer-argument rule: bools are refused (``True`` is an int to Python, never a
     count to a user); numpy and JAX integers and 0-d integer arrays are taken."""
-    if not (_scalar(value, "iu") and lo <= int(value) and (hi is None or int(value) <= hi)):
+    try:
+        ok = _scalar(value, "iu") and lo <= int(value) and (hi is None or int(value) <= hi)
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
         bound = f">= {lo}" if hi is None else f"in {lo}..{hi}"
         raise (error or InvalidOptionError)(f"{name} must be an integer {bound}{hint}, got {value!r}")
     return int(value)
@@ -114,15 +119,15 @@ def real_number(value, finite: bool = True) -> Optional[float]:
         return None
     try:
         v = float(value)
-    except OverflowError:   # an int beyond any float
+    except (TypeError, ValueError, OverflowError):   # e.g. an int beyond any float
         return None
     return v if (math.isfinite(v) if finite else not math.isnan(v)) else None
 
 
 def check_bool(name: str, value, error: type = None) -> bool:
     """``value`` as a bool, or ``error`` (default InvalidOptionError) unless it is True or False
-    (a numpy bool included): "no" or 0 is not a flag."""
-    if not isinstance(value, (bool, np.bool_)):
+    (a numpy or JAX bool, or a 0-d bool array, included): "no" or 0 is not a flag."""
+    if not _scalar(value, "b"):
         raise (error or InvalidOptionError)(f"{name} must be True or False, got {value!r}")
     return bool(value)
 

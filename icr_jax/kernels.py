@@ -41,7 +41,7 @@ from .icr import (check_grasp, check_options, conditions, decision_band, default
                   device_tables, float_dtype, prepare_grasp, resolve_on_host)
 from .mesh import GraspObject
 from .preparation import check_grasps
-from .result import Status
+from .result import Status, seconds
 from .tws import TaskWrenchSpace
 from .wrenches import wrench_table
 from .zones import PAD, SearchZones
@@ -428,7 +428,7 @@ def batch_result(prepared: Prepared, masks: np.ndarray, n_host: np.ndarray, n_lp
     conds = conditions(s.obj, s.contact, s.tws, s.test, "connected", s.dtype)
     conds["num_grasps"] = len(masks)
     hull = float(np.sum(prepared.hull_s))
-    timing = {"hull": hull, "kernel": 0.0, "host": host_s, "compile": 0.0, "total": hull + host_s}
+    timing = seconds({"hull": hull, "kernel": 0.0, "host": host_s, "compile": 0.0, "total": hull + host_s})
     return BatchResult(
         grasps=np.asarray(prepared.seeds, np.int64), status=np.asarray(prepared.status, np.int8), masks=masks,
         sizes=masks.sum(axis=2).astype(np.int64), insphere_radius=np.asarray(prepared.insphere_radius),

@@ -12,6 +12,7 @@ import dataclasses
 import enum
 import functools
 import json
+import math
 from typing import Any, Optional
 
 import jax
@@ -65,11 +66,8 @@ class _Static:
     def __init__(self, value):
         self.value = value
         self.key = ("id", id(value))
-        if isinstance(value, dict):
-            try:
-                self.key = ("json", json.dumps(value, sort_keys=True, allow_nan=True))
-            except (TypeError, ValueError):
-                pass
+        if isinstance(value, dict) and _is_json(value):
+            self.key = ("json", json.dumps(value, sort_keys=True))
         elif value is None or type(value) in (str, int, float) or isinstance(value, enum.Enum) or (
                 isinstance(value, tuple) and all(type(v) in (str, int, float) for v in value)):
             self.key = ("value", value)
@@ -82,11 +80,19 @@ class _Static:
         return hash(self.key)
 
 
-def _leaf(v):
-    """Python numbers as numpy scalars (array leaves); arrays and tracers as they are."""
-    if isinstance(v, (int, float)) and not isinstance(v, (bool, np.generic)):
-        return np.int64(v) if isinstance(v, int) else np.float64(v)
-    return v
+def _is_json(v) -> bool:
+    """Whether ``v`` is exactly what its JSON text gives back (str keys; dicts, lists, strings,
+    bools, ints, finite floats and None), so that two values with one text are equal."""
+    if isinstance(v, dict):
+        return all(type(k) is str and _is_json(x) for k, x in v.items()) and type(v) is dict
+    if type(v) is list:
+        return all(_is_json(x) for x in v)
+    return v is None or type(v) in (str, bool, int) or (type(v) is float and math.isfinite(v))
+
+
+def seconds(timing: dict) -> dict:
+    """A timing_s dict with float64 values (array leaves of the result pytrees)."""
+    return {k: np.float64(v) for k, v in timing.items()}
 
 
 def _pytree(cls, meta: tuple):
@@ -97,8 +103,7 @@ def _pytree(cls, meta: tuple):
     keys = tuple(jax.tree_util.GetAttrKey(n) for n in data)
 
     def children(r):
-        return [{k: _leaf(v) for k, v in r.timing_s.items()} if n == "timing_s" else _leaf(getattr(r, n))
-                for n in data]
+        return [getattr(r, n) for n in data]
 
     def flatten_with_keys(r):
         return list(zip(keys, children(r))), tuple(_Static(getattr(r, n)) for n in meta)
@@ -282,9 +287,9 @@ class BatchResult(_Measured):
         return ICRResult(
             masks=self.masks[i], sizes=self.sizes[i], grasp=self.grasps[i], status=status,
             insphere_radius=np.float64(self.insphere_radius[i]), tws_radius=np.float64(self.tws_radius[i]),
-            qhull_options=self.qhull_options[i], num_facets=int(self.num_facets[i]),
-            num_zones=self.num_zones[i], host_decisions=int(self.host_decisions[i]),
-            lp_solves=int(self.lp_solves[i]), conditions=conds, timing_s=dict(self.timing_s),
+            qhull_options=self.qhull_options[i], num_facets=np.int64(self.num_facets[i]),
+            num_zones=self.num_zones[i], host_decisions=np.int64(self.host_decisions[i]),
+            lp_solves=np.int64(self.lp_solves[i]), conditions=conds, timing_s=dict(self.timing_s),
             message=self.messages[i], obj=self.obj)
 
 

@@ -162,8 +162,10 @@ def read_header(out: str) -> dict:
         raise SweepError(f"{hpath} is damaged: its arguments lack {', '.join(lacking)}")
     counts_ok = all(type(a[k]) is int and a[k] >= 1 for k in ("count", "chunk_size", "fingers", "num_vertices"))
     conds, groups = a["conditions"], a["groups"]
+    # the groups partition the conditions: each condition in exactly one group
     groups_ok = isinstance(conds, list) and isinstance(groups, list) and all(
-        isinstance(m, list) and _ids_ok(m, len(conds)) for m in groups)
+        isinstance(m, list) and _ids_ok(m, len(conds)) for m in groups) and \
+        sorted(i for m in groups for i in m) == list(range(len(conds)))
     if not (counts_ok and groups_ok):
         raise SweepError(f"{hpath} is damaged: its counts are not integers >= 1, or its groups do not "
                          f"name its conditions")

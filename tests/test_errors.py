@@ -586,6 +586,8 @@ def test_real_parameters_take_numpy_and_jax_scalars():
     assert icr.SphereTWS(np.array(1e-3)).radius == pytest.approx(1e-3)
     raises(icr.InvalidContactError, lambda: icr.Frictional(mu=np.array([0.5])), "mu")
     raises(icr.InvalidTaskError, lambda: icr.InsphereTWS(np.bool_(True)), "scale")
+    raises(icr.InvalidContactError, lambda: icr.Frictional(mu=0.5, edges=np.timedelta64(6, "s")), "edges")
+    assert icr.Frictional(mu=0.5, edges=np.array(6)).edges == 6
 
 
 def test_call_options_of_the_wrong_kind(cup):
@@ -600,6 +602,7 @@ def test_call_options_of_the_wrong_kind(cup):
     for i in (-1, np.int32(0), np.array(0), jnp.int32(0)):   # what indexing takes, bools apart
         assert b.result(i).grasp.tolist() == g[0]
     raises(icr.InvalidOptionError, lambda: b.result(0, throw="no"), "throw", "'no'")
+    assert b.result(0, throw=np.array(True)).ok and b.result(0, throw=jnp.array(False)).ok
     for i in (True, 1.0, 1, -2):
         raises(icr.InvalidOptionError, lambda: b.result(i), "i must be an integer in -1..0")
 

@@ -354,6 +354,13 @@ def test_results_are_pytrees_with_cached_regions():
     assert int(total(b)) == int(total(again)) == int(b.sizes.sum()) and len(traces) == 1
     stacked = jax.tree.map(lambda *x: np.stack(x), b, again)
     assert stacked.masks.shape == (2,) + b.masks.shape and stacked.timing_s["total"].shape == (2,)
+    # static data equal only where it is the same: a tuple and a list (one JSON text) are not
+    ident = jax.jit(lambda r: r)
+    assert ident(dataclasses.replace(b, conditions={"g": (1, 2)})).conditions == {"g": (1, 2)}
+    assert ident(dataclasses.replace(b, conditions={"g": [1, 2]})).conditions == {"g": [1, 2]}
+    # a BatchResult-shaped in_axes spec: vmap over the grasps, the timings unmapped
+    axes = jax.tree.unflatten(jax.tree.structure(b), [0 if np.ndim(x) else None for x in jax.tree.leaves(b)])
+    np.testing.assert_array_equal(jax.vmap(lambda r: r.sizes.sum(), in_axes=(axes,))(b), b.sizes.sum(axis=1))
     one = b.result(0)
     direct = icr.compute_icr(obj, g[0], contact=c, tws=TWS)
     assert isinstance(one, icr.ICRResult) and one.status == icr.Status.OK

@@ -310,6 +310,8 @@ def test_folders_that_are_not_this_sweeps_are_refused_untouched(tmp_path):
     for arguments, needle in ((5, "lack count"), ({"count": 2}, "lack chunk_size"),
                               (dict(count=2, chunk_size=2, fingers=4, num_vertices=9, conditions=[], groups=5),
                                "groups do not name"),
+                              (dict(count=2, chunk_size=2, fingers=4, num_vertices=9, conditions=[{}, {}],
+                                    groups=[[0]]), "groups do not name"),    # condition 1 in no group
                               (dict(count=2.0, chunk_size=2, fingers=4, num_vertices=9, conditions=[], groups=[]),
                                "counts are not integers")):
         bad = tmp_path / f"bad{len(str(arguments))}"
