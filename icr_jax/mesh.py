@@ -148,11 +148,12 @@ def vertex_ids(ids, V: int, what: str = "vertex id") -> np.ndarray:
         raise InvalidGraspError(f"{what}s must be a rectangular array of integers, got {ids!r:.200}") from None
     if a.size == 0:
         return a.astype(np.int64)
-    if a.dtype == bool or a.dtype.kind not in "iuf":
+    if a.dtype.kind not in "iuf":   # bools are kind "b"
         raise InvalidGraspError(f"{what}s must be integers, got dtype {a.dtype}: {a.tolist()!r:.200}")
-    if a.dtype.kind == "f" and not np.all(np.isfinite(a) & (a == np.round(a))):
-        bad = a[~(np.isfinite(a) & (a == np.round(a)))].flat[0]
-        raise InvalidGraspError(f"{what}s must be integers, got {bad!r}")
+    if a.dtype.kind == "f":
+        whole = np.isfinite(a) & (a == np.round(a))
+        if not whole.all():
+            raise InvalidGraspError(f"{what}s must be integers, got {a[~whole].flat[0]!r}")
     out = (a < 0) | (a >= V)
     if out.any():
         raise InvalidGraspError(f"{what} {a[out].flat[0].item()!r} is out of range 0..{V - 1}")

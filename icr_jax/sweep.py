@@ -31,7 +31,6 @@ one process, on any number of workers, or was killed and resumed.
 """
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 import os
@@ -403,12 +402,9 @@ def _check_modes(batch_kwargs: dict, client, worker_writes: bool, parallel, zone
     for k in ("hulls", "prepared"):
         if k in batch_kwargs:
             raise InvalidOptionError(f"run_sweep draws its own grasps and computes their hulls; {k}= cannot be given")
-    fields = {f.name for f in dataclasses.fields(Method)}
-    unknown = sorted(set(batch_kwargs) - fields - {"method", "engines"})
-    if unknown:
-        raise InvalidOptionError(f"run_sweep does not take {', '.join(unknown)}; its further keywords are "
-                                 f"method=, engines= and the Method fields {sorted(fields)}")
-    Method.of(batch_kwargs.get("method"), **{k: v for k, v in batch_kwargs.items() if k in fields})
+    # the rest are Method fields: Method.of refuses any other name, and bad values
+    Method.of(batch_kwargs.get("method"),
+              **{k: v for k, v in batch_kwargs.items() if k not in ("method", "engines")})
     if zone_rows not in (None, "chunk"):
         check_int("zone_rows", zone_rows, 1, hint=', "chunk" or None')
     if parallel is not None:

@@ -181,7 +181,8 @@ def open_folder(out: str, args: dict, say) -> None:
         raise SweepError(f"--out {out} exists and is not a folder")
     os.makedirs(out, exist_ok=True)
     hpath = os.path.join(out, HEADER)
-    if os.path.exists(hpath):
+    resuming = os.path.exists(hpath)
+    if resuming:
         diff = differences(read_header(out)["arguments"], args)
         if diff:
             raise SweepError(f"{out} holds a sweep with other arguments; use another --out or the same "
@@ -198,7 +199,7 @@ def open_folder(out: str, args: dict, say) -> None:
             os.remove(tmp)
         except OSError:  # pragma: no cover
             pass
-    if not os.path.exists(hpath):
+    if not resuming:
         atomic_write(hpath, canonical_json({"format": FORMAT, "arguments": args}, pretty=True).encode())
 
 
