@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import threading
 import time
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -19,6 +18,7 @@ import numpy as np
 
 from . import growth as _growth
 from .icr import MAX_RUNS, PESSIMISTIC_RUNS, decision_band, finish_problems, resolve_on_host
+from .xla_flags import kernel_jit
 from .zones import PAD, ZoneTable, host_buffer, zone_table
 
 __all__ = ["ShapeKey", "ShapeRegistry", "Runner"]
@@ -83,7 +83,7 @@ class ShapeRegistry:
         return out, after > before
 
 
-@partial(jax.jit, static_argnames=("devices", "native", "test", "lanes", "Q", "chunk"))
+@kernel_jit(static_argnames=("devices", "native", "test", "lanes", "Q", "chunk"))
 def sharded_grow(W, nbr, seeds, table, overrides, band, optimistic, *, devices: int, native: bool, test: str,
                  lanes: int, Q: int, chunk: int):
     """The growth kernel over ``devices`` local devices: shard_map with the problem arrays split

@@ -23,6 +23,13 @@ The ``icr-jax`` command line, the bench scripts and the notebooks do so.
 :func:`native_loops` answers whether the option is really in force: it compiles a small
 probe loop and inspects the result, so the kernel choice never rests on the flag's text.
 ``ICR_JAX_NATIVE_LOOPS=0`` in the environment makes it answer False (the lane kernel).
+
+Separately, every icr_jax kernel is compiled with one per-program XLA option,
+:data:`KERNEL_OPTIONS` (applied by :func:`kernel_jit`, so nothing process-wide changes): XLA's
+CPU compiler then emits fusions with its elemental emitters instead of its newer fusion
+emitters, which compiles these kernels about 30 % faster at the same run time
+(``bench/compile_option.py``).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on
+import, leaves XLA's defaults.  The option is a CPU one; other backends ignore it.
 """
 from __future__ import annotations
 
@@ -30,11 +37,57 @@ import os
 import warnings
 from functools import lru_cache
 
-__all__ = ["OPTION", "THRESHOLD", "use_native_loops", "native_loops"]
+__all__ = ["OPTION", "THRESHOLD", "KERNEL_OPTIONS", "kernel_jit", "use_native_loops", "native_loops"]
 
 OPTION = "xla_cpu_small_while_loop_byte_threshold"
 THRESHOLD = 2_000_000_000
 _EXTRA = "--xla_backend_extra_options="
+
+# jaxlib has known the option since before 0.7, the oldest JAX icr_jax supports (jax.shard_map);
+# XLA refuses an unknown option at compile time, so a JAX that drops it fails every kernel
+KERNEL_OPTIONS = (() if os.environ.get("ICR_JAX_KERNEL_OPTIONS", "1") == "0"
+                  else (("xla_cpu_use_fusion_emitters", False),))
+
+
+def _top_level() -> bool:
+    """Whether no JAX trace is under way (a jit called now is the outermost one)."""
+    try:
+        from jax._src.core import trace_state_clean   # JAX's own test; private, hence the fallback
+    except ImportError:  # pragma: no cover - another JAX: always the plain jit, never an error
+        return False
+    return bool(trace_state_clean())
+
+
+class _KernelJit:
+    """A kernel jitted twice: with :data:`KERNEL_OPTIONS` when it is called at top level, and
+    plainly when called inside another trace (XLA accepts compiler options only on the outermost
+    jit; inside, the outer program's options apply)."""
+
+    def __init__(self, fun, static_argnames):
+        import jax
+        self.__wrapped__ = fun
+        self.__doc__, self.__name__ = fun.__doc__, fun.__name__
+        self.top = jax.jit(fun, static_argnames=static_argnames, compiler_options=dict(KERNEL_OPTIONS) or None)
+        self.nested = jax.jit(fun, static_argnames=static_argnames)
+
+    def __call__(self, *args, **kwargs):
+        return (self.top if _top_level() else self.nested)(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        """The top-level program's ``lower`` (what a call from the host compiles)."""
+        return self.top.lower(*args, **kwargs)
+
+    def _cache_size(self) -> int:
+        return self.top._cache_size() + self.nested._cache_size()
+
+
+def kernel_jit(fun=None, *, static_argnames=()):
+    """``jax.jit`` for icr_jax's kernels (a decorator, with or without ``static_argnames``): a
+    call from the host compiles with :data:`KERNEL_OPTIONS`, a call inside another jit, vmap or
+    shard_map is traced into that program as usual."""
+    if fun is None:
+        return lambda f: _KernelJit(f, static_argnames)
+    return _KernelJit(fun, static_argnames)
 
 
 def backends_started() -> bool:
@@ -101,7 +154,7 @@ def native_loops(backend: str = "cpu") -> bool:
             return False
         # a body touching 32 kB per step, above XLA's default size limit; a traced trip count,
         # so that XLA cannot unroll the loop away
-        probe = jax.jit(lambda x, n: lax.fori_loop(0, n, lambda i, x: x * 3 + i, x))
+        probe = kernel_jit(lambda x, n: lax.fori_loop(0, n, lambda i, x: x * 3 + i, x))
         text = probe.lower(jnp.zeros((4096,), jnp.int32), jnp.int32(8)).compile().as_text()
         return "xla_cpu_small_call" in text
     except Exception:  # pragma: no cover - an unexpected backend or JAX: use the lane kernel

@@ -72,6 +72,31 @@ def test_turned_off_or_too_late_means_lanes():
     assert flags is None and native is False and chosen is False
 
 
+def test_kernel_jit_compiles_with_the_options_only_at_top_level():
+    """A kernel called from the host compiles with KERNEL_OPTIONS, and XLA accepts them; called
+    inside a user's jit or vmap (where XLA refuses options) it is traced into that program."""
+    import jax
+
+    assert dict(xla_flags.KERNEL_OPTIONS) == {"xla_cpu_use_fusion_emitters": False}
+    f = xla_flags.kernel_jit(lambda x, *, n: jnp.cumsum(x * n), static_argnames=("n",))
+    x = jnp.arange(5.0)
+    want = np.cumsum(np.arange(5.0) * 3)
+    np.testing.assert_array_equal(f(x, n=3), want)
+    assert (f.top._cache_size(), f.nested._cache_size()) == (1, 0)
+    np.testing.assert_array_equal(jax.jit(lambda y: f(y, n=3))(x), want)
+    np.testing.assert_array_equal(jax.vmap(lambda y: f(y, n=3))(x[None]), want[None])
+    assert f.top._cache_size() == 1        # the nested calls compiled no top-level program
+    # the engine's kernels are such functions
+    assert all(isinstance(k, type(f)) for k in (growth._grow_many, growth._grow_native, growth._grow_native_packed,
+                                                growth.decide_all, growth.connected_component))
+
+
+@pytest.mark.slow
+def test_kernel_options_can_be_turned_off():
+    code = "from icr_jax import xla_flags; print(repr(xla_flags.KERNEL_OPTIONS))"
+    assert eval(_run(code, {"ICR_JAX_KERNEL_OPTIONS": "0"})) == ()
+
+
 def _problems(name, mu, L, B, seed, dtype):
     obj = icr_obj(name)
     c = icr.Frictional(mu=mu, edges=L, centre_wrench=True)

@@ -6,7 +6,7 @@ certificates against HiGHS.
 """
 from __future__ import annotations
 
-from functools import lru_cache, partial
+from functools import lru_cache
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +22,7 @@ from icr_jax import inclusion_host
 from icr_jax import zones as zmod
 from icr_jax.batch import prepare_batch
 from icr_jax.wrenches import wrench_table
+from icr_jax.xla_flags import kernel_jit
 
 from conftest import icr_obj
 
@@ -33,12 +34,13 @@ TWS = icr.InsphereTWS(0.75)
 DTYPE_PARAMS = [pytest.param(jnp.float32, id="f32"), pytest.param(jnp.float64, id="f64", marks=pytest.mark.slow)]
 
 
-@partial(jax.jit, static_argnames=("test", "open_capacity", "key_rows"))
+# compiled as the library compiles its kernels (xla_flags.kernel_jit: XLA's options for them)
+@kernel_jit(static_argnames=("test", "open_capacity", "key_rows"))
 def _staged(A, e, Wc, band, test, open_capacity, key_rows):
     return inclusion.decide_lanes(test, A, e, Wc, band, open_capacity=open_capacity, key_rows=key_rows)
 
 
-@partial(jax.jit, static_argnames=("test", "open_capacity"))
+@kernel_jit(static_argnames=("test", "open_capacity"))
 def _dense(A, e, Wc, band, test, open_capacity):
     return inclusion.decide_lanes_dense(test, A, e, Wc, band, open_capacity=open_capacity)
 
