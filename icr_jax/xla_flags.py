@@ -27,8 +27,8 @@ probe loop and inspects the result, so the kernel choice never rests on the flag
 Separately, every icr_jax kernel is compiled with one per-program XLA option,
 :data:`KERNEL_OPTIONS` (applied by :func:`kernel_jit`, so nothing process-wide changes): XLA's
 CPU compiler then emits fusions with its elemental emitters instead of its newer fusion
-emitters, which compiles these kernels about 30 % faster at the same run time
-(``bench/compile_option.py``).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on
+emitters, which compiles the lane kernels in 0.5-0.8x the time, at run times equal within the
+measurement's noise (``bench/compile_option.py``).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on
 import, leaves XLA's defaults.  The option is a CPU one; other backends ignore it.
 """
 from __future__ import annotations
