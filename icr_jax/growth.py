@@ -27,6 +27,7 @@ vertices, all decided, and is exact.  Callers do up to two pessimistic runs, the
 """
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -35,7 +36,6 @@ from jax import lax
 
 from .errors import InvalidOptionError, check_int
 from .inclusion import LaneZones, decide, decide_lanes, lane_zones
-from .xla_flags import kernel_jit
 from .zones import PAD, ZoneTable
 
 __all__ = ["GrowthRun", "grow_connected", "grow_many", "grow_native", "decide_all", "connected_component", "PASS", "FAIL", "UNKNOWN"]
@@ -184,7 +184,7 @@ class _LaneState(NamedTuple):
     zl: tuple
 
 
-@kernel_jit(static_argnames=("test", "lanes", "queue_capacity", "chunk"))
+@partial(jax.jit, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
 def _grow_many(W, nbr, seeds, AT, e, overrides, band, optimistic, *, test, lanes, queue_capacity, chunk):
     """grow_many with the zones rows last, AT (F, Z, K, R) and e (F, Z, R), or in a ZoneTable (e None)."""
     S = W.shape[0] - 1
@@ -299,7 +299,7 @@ def grow_connected(W, nbr, seeds, A, e, overrides, band, *, test, queue_capacity
                      queue_capacity=queue_capacity, chunk=chunk, optimistic=optimistic)
 
 
-@kernel_jit(static_argnames=("test", "chunk"))
+@partial(jax.jit, static_argnames=("test", "chunk"))
 def decide_all(W, A, e, overrides, band, *, test, chunk=64):
     """Certified decisions of every vertex for F finger problems (the dense strategy).
 
@@ -337,7 +337,7 @@ def decide_all(W, A, e, overrides, band, *, test, chunk=64):
     return _verdict(passes, decided, overrides[:, :S], False)
 
 
-@kernel_jit
+@jax.jit
 def connected_component(ok, nbr, seeds):
     """(N, S) masks of the components of ``ok`` (N, S) that contain each seed (seed always in).
 

@@ -17,6 +17,7 @@ the buffers it updates).
 """
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -26,7 +27,6 @@ from jax import lax
 from .decision import column_may_pass, column_passes, thresholds
 from .errors import check_int
 from .growth import UNKNOWN, GrowthRun, _no_problems, _table_ids, _verdict
-from .xla_flags import kernel_jit
 from .zones import ZoneTable
 
 __all__ = ["grow_native", "NATIVE_KEY_ROWS", "NATIVE_ROW_CHUNK"]
@@ -57,7 +57,7 @@ def grow_native(W, nbr, seeds, table: ZoneTable, overrides, band, optimistic=Tru
                         queue_capacity=int(queue_capacity), key_rows=int(key_rows), row_chunk=int(row_chunk))
 
 
-@kernel_jit(static_argnames=("queue_capacity", "key_rows", "row_chunk"))
+@partial(jax.jit, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
 def _grow_native_packed(W, nbr, seeds, table, overrides, band, optimistic, *, queue_capacity, key_rows, row_chunk):
     """``_grow_native``'s results as one (F, S+1) uint8 array: member (bit 0) and undecided
     (bit 1) of vertex s in column s; in column S, the overflow flag (bit 0) and whether the
@@ -119,7 +119,7 @@ class _Native(NamedTuple):
     R0: int
 
 
-@kernel_jit(static_argnames=("queue_capacity", "key_rows", "row_chunk"))
+@partial(jax.jit, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
 def _grow_native(W, nbr, seeds, table, overrides, band, optimistic, *, queue_capacity, key_rows, row_chunk):
     """``grow_native`` (its arguments; ``optimistic`` a traced bool): the problems in sequence."""
     S = W.shape[0] - 1

@@ -18,7 +18,8 @@ import numpy as np
 
 from . import growth as _growth
 from .icr import MAX_RUNS, PESSIMISTIC_RUNS, decision_band, finish_problems, resolve_on_host
-from .xla_flags import kernel_jit
+from .errors import ICRError
+from .xla_flags import KERNEL_OPTIONS, kernel_jit, unknown_option
 from .zones import PAD, ZoneTable, host_buffer, zone_table
 
 __all__ = ["ShapeKey", "ShapeRegistry", "Runner"]
@@ -38,6 +39,15 @@ class ShapeKey(NamedTuple):
     chunk: int
     devices: int
     dtype: str
+
+
+# the engine's kernel calls, all made from the host: top-level programs, so they carry icr_jax's
+# compiler options (xla_flags.kernel_jit); the public kernels they compile stay plain jits,
+# usable inside any trace
+_DENSE = kernel_jit(_growth.decide_all, static_argnames=("test", "chunk"))
+_LANES = kernel_jit(_growth._grow_many, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
+_NATIVE = kernel_jit(_growth._grow_native_packed, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
+_COMPONENT = kernel_jit(_growth.connected_component)
 
 
 def _jit_entries(fn) -> int:
@@ -74,7 +84,14 @@ class ShapeRegistry:
     def call(self, key: ShapeKey, fn, thunk):
         """``thunk()`` (a call of jitted ``fn`` with the shape ``key``): (its value, whether it compiled)."""
         before = _jit_entries(fn)
-        out = thunk()
+        try:
+            out = thunk()
+        except Exception as err:
+            if unknown_option(err):
+                raise ICRError(f"this XLA does not know icr_jax's kernel compiler options {dict(KERNEL_OPTIONS)}; "
+                               f"set ICR_JAX_KERNEL_OPTIONS=0 in the environment (before importing icr_jax) "
+                               f"to compile with XLA's defaults") from err
+            raise
         after = _jit_entries(fn)
         with self._lock:
             self._check()
@@ -253,7 +270,7 @@ class Runner:
             ok[np.arange(len(seeds)), seeds] = True
             return ok
         t0 = time.perf_counter()
-        out = np.asarray(_growth.connected_component(jnp.asarray(ok), self.nbd, jnp.asarray(seeds)))
+        out = np.asarray(_COMPONENT(jnp.asarray(ok), self.nbd, jnp.asarray(seeds)))
         self.t_kernel += time.perf_counter() - t0
         return out
 
@@ -289,7 +306,7 @@ class Runner:
         reg = self.engine.registry
         if key.kernel == "dense":
             A, e = lay.zones
-            fn = _growth.decide_all
+            fn = _DENSE
             (ok, und), c = reg.call(key, fn, lambda: fn(self.Wd, A, e, jnp.asarray(lay.overrides),
                                                         jnp.asarray(lay.band), test=self.test))
             ok, und = np.array(ok)[:, :self.S], np.array(und)[:, :self.S]
@@ -302,13 +319,13 @@ class Runner:
             ok, und, overflow = (np.array(x) for x in out)
             return (ok, und if und.any() else None, overflow), c
         if key.kernel == "native":
-            return reg.call(key, _growth._grow_native_packed, lambda: self._native(key, seeds, lay, optimistic))
-        return reg.call(key, _growth._grow_many, lambda: self._lanes(key, seeds, lay, optimistic))
+            return reg.call(key, _NATIVE, lambda: self._native(key, seeds, lay, optimistic))
+        return reg.call(key, _LANES, lambda: self._lanes(key, seeds, lay, optimistic))
 
     def _native(self, key: ShapeKey, seeds, lay: _Layout, optimistic: bool):
         # numpy arguments straight to the jitted kernel (the zone table and overrides are
         # aligned for XLA to use in place), and one packed result back
-        code = np.asarray(_growth._grow_native_packed(
+        code = np.asarray(_NATIVE(
             self.Wd, self.nbd, seeds, lay.zones, lay.overrides, lay.band, np.bool_(optimistic),
             queue_capacity=key.queue, key_rows=_growth.NATIVE_KEY_ROWS, row_chunk=_growth.NATIVE_ROW_CHUNK))
         bits, flags = code[:, :self.S], code[:, self.S]
@@ -316,9 +333,8 @@ class Runner:
         return (bits & 1).view(bool), und, (flags & 1) != 0
 
     def _lanes(self, key: ShapeKey, seeds, lay: _Layout, optimistic: bool):
-        g = _growth.grow_many(self.Wd, self.nbd, jnp.asarray(seeds), lay.zones, None, jnp.asarray(lay.overrides),
-                              lay.band, test=self.test, lanes=key.lanes, queue_capacity=key.queue,
-                              chunk=key.chunk, optimistic=optimistic)
+        g = _LANES(self.Wd, self.nbd, seeds, lay.zones, None, lay.overrides, lay.band, np.bool_(optimistic),
+                   test=self.test, lanes=key.lanes, queue_capacity=key.queue, chunk=key.chunk)
         # one transfer for the three results (each np.array() waits and copies alone)
         ok, und, overflow = jax.device_get((g.member, g.undecided, g.overflow))
         return np.array(ok), (np.array(und) if und.any() else None), overflow

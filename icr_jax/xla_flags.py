@@ -24,12 +24,16 @@ The ``icr-jax`` command line, the bench scripts and the notebooks do so.
 probe loop and inspects the result, so the kernel choice never rests on the flag's text.
 ``ICR_JAX_NATIVE_LOOPS=0`` in the environment makes it answer False (the lane kernel).
 
-Separately, every icr_jax kernel is compiled with one per-program XLA option,
-:data:`KERNEL_OPTIONS` (applied by :func:`kernel_jit`, so nothing process-wide changes): XLA's
-CPU compiler then emits fusions with its elemental emitters instead of its newer fusion
-emitters, which compiles the lane kernels in 0.5-0.8x the time, at run times equal within the
-measurement's noise (``bench/compile_option.py``).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on
-import, leaves XLA's defaults.  The option is a CPU one; other backends ignore it.
+Separately, the engine's kernel calls are compiled with one per-program XLA option,
+:data:`KERNEL_OPTIONS` (given to their jits by :func:`kernel_jit`, so nothing process-wide
+changes): XLA's CPU compiler then emits fusions with its elemental emitters instead of its
+fusion emitters.  In ``bench/compile_option.py`` (64 cup grasps) that compiles the lane kernel
+in 0.5-0.8x the time; the native kernel's compile (about 1 s) and the warm run times moved
+only within the run's noise.  A jit of your own around the public kernels compiles with your
+options (``compiler_options=dict(KERNEL_OPTIONS)`` on the outermost ``jax.jit`` gives the
+same).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on import, leaves XLA's
+defaults.  The option names a CPU setting; other backends are expected to ignore it (not
+checked on a GPU).
 """
 from __future__ import annotations
 
@@ -49,45 +53,25 @@ KERNEL_OPTIONS = (() if os.environ.get("ICR_JAX_KERNEL_OPTIONS", "1") == "0"
                   else (("xla_cpu_use_fusion_emitters", False),))
 
 
-def _top_level() -> bool:
-    """Whether no JAX trace is under way (a jit called now is the outermost one)."""
-    try:
-        from jax._src.core import trace_state_clean   # JAX's own test; private, hence the fallback
-    except ImportError:  # pragma: no cover - another JAX: always the plain jit, never an error
-        return False
-    return bool(trace_state_clean())
-
-
-class _KernelJit:
-    """A kernel jitted twice: with :data:`KERNEL_OPTIONS` when it is called at top level, and
-    plainly when called inside another trace (XLA accepts compiler options only on the outermost
-    jit; inside, the outer program's options apply)."""
-
-    def __init__(self, fun, static_argnames):
-        import jax
-        self.__wrapped__ = fun
-        self.__doc__, self.__name__ = fun.__doc__, fun.__name__
-        self.top = jax.jit(fun, static_argnames=static_argnames, compiler_options=dict(KERNEL_OPTIONS) or None)
-        self.nested = jax.jit(fun, static_argnames=static_argnames)
-
-    def __call__(self, *args, **kwargs):
-        return (self.top if _top_level() else self.nested)(*args, **kwargs)
-
-    def lower(self, *args, **kwargs):
-        """The top-level program's ``lower`` (what a call from the host compiles)."""
-        return self.top.lower(*args, **kwargs)
-
-    def _cache_size(self) -> int:
-        return self.top._cache_size() + self.nested._cache_size()
-
-
 def kernel_jit(fun=None, *, static_argnames=()):
-    """``jax.jit`` for icr_jax's kernels (a decorator, with or without ``static_argnames``): a
-    call from the host compiles with :data:`KERNEL_OPTIONS`, a call inside another jit, vmap or
-    shard_map is traced into that program as usual."""
+    """``jax.jit`` of ``fun`` with :data:`KERNEL_OPTIONS` as the program's compiler options (a
+    decorator, with or without ``static_argnames``).
+
+    ``fun`` may be a jitted function (its Python function is taken).  XLA accepts compiler
+    options only on the outermost jit of a program, so the result must be called from the host,
+    never inside another trace: the library's public kernels stay plain jits (usable in any
+    jit, vmap or shard_map) and the engine calls such twins of them (runner.py).
+    """
     if fun is None:
-        return lambda f: _KernelJit(f, static_argnames)
-    return _KernelJit(fun, static_argnames)
+        return lambda f: kernel_jit(f, static_argnames=static_argnames)
+    import jax
+    return jax.jit(getattr(fun, "__wrapped__", fun), static_argnames=static_argnames,
+                   compiler_options=dict(KERNEL_OPTIONS) or None)
+
+
+def unknown_option(err: BaseException) -> bool:
+    """Whether ``err`` is XLA refusing a compiler option it does not know."""
+    return "No such compile option" in str(err)
 
 
 def backends_started() -> bool:

@@ -72,23 +72,47 @@ def test_turned_off_or_too_late_means_lanes():
     assert flags is None and native is False and chosen is False
 
 
-def test_kernel_jit_compiles_with_the_options_only_at_top_level():
-    """A kernel called from the host compiles with KERNEL_OPTIONS, and XLA accepts them; called
-    inside a user's jit or vmap (where XLA refuses options) it is traced into that program."""
+def test_kernel_jit_compiles_with_the_options():
+    """kernel_jit's program is compiled with KERNEL_OPTIONS (its code differs from a plain jit's),
+    XLA accepts them, and the engine's kernel calls are such programs."""
     import jax
 
+    from icr_jax import runner
+
     assert dict(xla_flags.KERNEL_OPTIONS) == {"xla_cpu_use_fusion_emitters": False}
-    f = xla_flags.kernel_jit(lambda x, *, n: jnp.cumsum(x * n), static_argnames=("n",))
-    x = jnp.arange(5.0)
-    want = np.cumsum(np.arange(5.0) * 3)
-    np.testing.assert_array_equal(f(x, n=3), want)
-    assert (f.top._cache_size(), f.nested._cache_size()) == (1, 0)
-    np.testing.assert_array_equal(jax.jit(lambda y: f(y, n=3))(x), want)
-    np.testing.assert_array_equal(jax.vmap(lambda y: f(y, n=3))(x[None]), want[None])
-    assert f.top._cache_size() == 1        # the nested calls compiled no top-level program
-    # the engine's kernels are such functions
-    assert all(isinstance(k, type(f)) for k in (growth._grow_many, growth._grow_native, growth._grow_native_packed,
-                                                growth.decide_all, growth.connected_component))
+    fun = lambda x, *, n: jnp.cumsum(jnp.sin(x) * n)   # noqa: E731
+    x = jnp.arange(64.0)
+    with_options = xla_flags.kernel_jit(fun, static_argnames=("n",))
+    plain = jax.jit(fun, static_argnames=("n",))
+    np.testing.assert_array_equal(with_options(x, n=3), plain(x, n=3))
+    assert with_options.lower(x, n=3).compile().as_text() != plain.lower(x, n=3).compile().as_text()
+    for twin, kernel in ((runner._LANES, growth._grow_many), (runner._NATIVE, growth._grow_native_packed),
+                         (runner._DENSE, growth.decide_all), (runner._COMPONENT, growth.connected_component)):
+        assert twin.__wrapped__ is kernel.__wrapped__
+
+
+def test_public_kernels_stay_plain_jits():
+    """The public kernels work inside other traces and with JAX's jit tools (static arguments)."""
+    import jax
+
+    W = jnp.zeros((5, 2, 3))
+    A, e = jnp.zeros((1, 1, 2, 3)), jnp.full((1, 1, 2), -1.0)
+    out = jax.eval_shape(growth.decide_all, W, A, e, jnp.zeros((1, 5), jnp.int8), 1e-6, test="primitive")
+    assert [o.shape for o in out] == [(1, 5), (1, 5)]
+    ok = jax.jit(lambda w: growth.decide_all(w, A, e, jnp.zeros((1, 5), jnp.int8), 1e-6, test="primitive"))(W)[0]
+    assert ok.shape == (1, 5)
+
+
+def test_an_unknown_compiler_option_is_named():
+    """A JAX whose XLA no longer knows the kernels' option fails with what to do about it."""
+    import jax
+
+    from icr_jax import runner
+
+    bad = jax.jit(lambda x: x + 1, compiler_options={"xla_no_such_option_for_this_test": False})
+    key = runner.ShapeKey("lanes", "primitive", 1, 1, 1, 6, 1, 1, 1, 1, "float64")
+    with pytest.raises(icr.ICRError, match="ICR_JAX_KERNEL_OPTIONS=0"):
+        runner.ShapeRegistry().call(key, bad, lambda: bad(jnp.zeros(3)))
 
 
 @pytest.mark.slow
@@ -120,9 +144,11 @@ def test_native_kernel_is_one_native_call():
     assert xla_flags.native_loops()
     Wd, nbd, seeds, table, ov, band = _problems("cup", 0.5, 6, 2, 1, np.float64)
     tj = growth.ZoneTable(*(jnp.asarray(x) for x in table))
-    text = growth._grow_native.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
-                                     jnp.bool_(True), queue_capacity=256, key_rows=growth.NATIVE_KEY_ROWS,
-                                     row_chunk=growth.NATIVE_ROW_CHUNK).compile().as_text()
+    # the engine's program (runner._NATIVE: the packed kernel with icr_jax's compiler options)
+    from icr_jax import runner
+    text = runner._NATIVE.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
+                                jnp.bool_(True), queue_capacity=256, key_rows=growth.NATIVE_KEY_ROWS,
+                                row_chunk=growth.NATIVE_ROW_CHUNK).compile().as_text()
     entry = text[text.index("ENTRY"):]
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
