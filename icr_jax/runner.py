@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -41,13 +42,11 @@ class ShapeKey(NamedTuple):
     dtype: str
 
 
-# the engine's kernel calls, all made from the host: top-level programs, so they carry icr_jax's
-# compiler options (xla_flags.kernel_jit); the public kernels they compile stay plain jits,
-# usable inside any trace
-_DENSE = kernel_jit(_growth.decide_all, static_argnames=("test", "chunk"))
+# the engine's lane-kernel call, made from the host: a top-level program, so it carries icr_jax's
+# compiler options (xla_flags.kernel_jit), while the public kernel stays a plain jit usable inside
+# any trace.  The native kernel keeps XLA's defaults: with the option its compile was no faster
+# and on a 186k-vertex cup it ran about 1.8x slower.
 _LANES = kernel_jit(_growth._grow_many, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
-_NATIVE = kernel_jit(_growth._grow_native_packed, static_argnames=("queue_capacity", "key_rows", "row_chunk"))
-_COMPONENT = kernel_jit(_growth.connected_component)
 
 
 def _jit_entries(fn) -> int:
@@ -100,7 +99,7 @@ class ShapeRegistry:
         return out, after > before
 
 
-@kernel_jit(static_argnames=("devices", "native", "test", "lanes", "Q", "chunk"))
+@partial(jax.jit, static_argnames=("devices", "native", "test", "lanes", "Q", "chunk"))
 def sharded_grow(W, nbr, seeds, table, overrides, band, optimistic, *, devices: int, native: bool, test: str,
                  lanes: int, Q: int, chunk: int):
     """The growth kernel over ``devices`` local devices: shard_map with the problem arrays split
@@ -126,6 +125,10 @@ def sharded_grow(W, nbr, seeds, table, overrides, band, optimistic, *, devices: 
     specs = (P(), P(), split, ZoneTable(split, split, P(), P()), split, split, P())
     return jax.shard_map(grow, mesh=mesh, in_specs=specs, out_specs=(split, split, split),
                          check_vma=False)(W, nbr, seeds, table, overrides, band, optimistic)
+
+
+# sharded_grow's program for the lane kernel, with icr_jax's compiler options (see _LANES)
+_SHARDED_LANES = kernel_jit(sharded_grow, static_argnames=("devices", "native", "test", "lanes", "Q", "chunk"))
 
 
 class _Layout(NamedTuple):
@@ -270,7 +273,7 @@ class Runner:
             ok[np.arange(len(seeds)), seeds] = True
             return ok
         t0 = time.perf_counter()
-        out = np.asarray(_COMPONENT(jnp.asarray(ok), self.nbd, jnp.asarray(seeds)))
+        out = np.asarray(_growth.connected_component(jnp.asarray(ok), self.nbd, jnp.asarray(seeds)))
         self.t_kernel += time.perf_counter() - t0
         return out
 
@@ -306,26 +309,27 @@ class Runner:
         reg = self.engine.registry
         if key.kernel == "dense":
             A, e = lay.zones
-            fn = _DENSE
+            fn = _growth.decide_all
             (ok, und), c = reg.call(key, fn, lambda: fn(self.Wd, A, e, jnp.asarray(lay.overrides),
                                                         jnp.asarray(lay.band), test=self.test))
             ok, und = np.array(ok)[:, :self.S], np.array(und)[:, :self.S]
             return (ok, und if und.any() else None, np.zeros(len(ok), bool)), c
         if key.devices > 1:
-            out, c = reg.call(key, sharded_grow, lambda: jax.device_get(sharded_grow(
+            fn = sharded_grow if key.kernel == "native" else _SHARDED_LANES
+            out, c = reg.call(key, fn, lambda: jax.device_get(fn(
                 self.Wd, self.nbd, seeds, lay.zones, lay.overrides, lay.band, np.bool_(optimistic),
                 devices=key.devices, native=key.kernel == "native", test=key.test, lanes=key.lanes,
                 Q=key.queue, chunk=key.chunk)))
             ok, und, overflow = (np.array(x) for x in out)
             return (ok, und if und.any() else None, overflow), c
         if key.kernel == "native":
-            return reg.call(key, _NATIVE, lambda: self._native(key, seeds, lay, optimistic))
+            return reg.call(key, _growth._grow_native_packed, lambda: self._native(key, seeds, lay, optimistic))
         return reg.call(key, _LANES, lambda: self._lanes(key, seeds, lay, optimistic))
 
     def _native(self, key: ShapeKey, seeds, lay: _Layout, optimistic: bool):
         # numpy arguments straight to the jitted kernel (the zone table and overrides are
         # aligned for XLA to use in place), and one packed result back
-        code = np.asarray(_NATIVE(
+        code = np.asarray(_growth._grow_native_packed(
             self.Wd, self.nbd, seeds, lay.zones, lay.overrides, lay.band, np.bool_(optimistic),
             queue_capacity=key.queue, key_rows=_growth.NATIVE_KEY_ROWS, row_chunk=_growth.NATIVE_ROW_CHUNK))
         bits, flags = code[:, :self.S], code[:, self.S]

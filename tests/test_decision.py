@@ -17,6 +17,7 @@ native kernel's skip), gives the native and lane kernels the same regions too.
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -24,7 +25,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from icr_jax import growth, inclusion
-from icr_jax.xla_flags import kernel_jit
 from icr_jax.zones import PAD, SearchZones, zone_table
 
 S, M, K, Z, R = 24, 4, 6, 3, 8           # vertices (vertex 0 is the seed), columns, dims, zones, rows
@@ -67,7 +67,7 @@ def _plain(zones: SearchZones, W) -> np.ndarray:
     return np.array(out)
 
 
-@kernel_jit   # as the library compiles its kernels
+@jax.jit
 def _device_forms(W, A, e, table, band, star, path, seeds):
     """(passes, decided) (F, S) of every device form, stacked: (6, 2, S); and the path regions
     of the lane and native kernels, (2, 2, S)."""

@@ -74,7 +74,7 @@ def test_turned_off_or_too_late_means_lanes():
 
 def test_kernel_jit_compiles_with_the_options():
     """kernel_jit's program is compiled with KERNEL_OPTIONS (its code differs from a plain jit's),
-    XLA accepts them, and the engine's kernel calls are such programs."""
+    and XLA accepts them."""
     import jax
 
     from icr_jax import runner
@@ -86,9 +86,9 @@ def test_kernel_jit_compiles_with_the_options():
     plain = jax.jit(fun, static_argnames=("n",))
     np.testing.assert_array_equal(with_options(x, n=3), plain(x, n=3))
     assert with_options.lower(x, n=3).compile().as_text() != plain.lower(x, n=3).compile().as_text()
-    for twin, kernel in ((runner._LANES, growth._grow_many), (runner._NATIVE, growth._grow_native_packed),
-                         (runner._DENSE, growth.decide_all), (runner._COMPONENT, growth.connected_component)):
-        assert twin.__wrapped__ is kernel.__wrapped__
+    # the engine's lane-kernel calls are such programs; the native kernel keeps XLA's defaults
+    assert runner._LANES.__wrapped__ is growth._grow_many.__wrapped__
+    assert runner._SHARDED_LANES.__wrapped__ is runner.sharded_grow.__wrapped__
 
 
 def test_public_kernels_stay_plain_jits():
@@ -144,11 +144,9 @@ def test_native_kernel_is_one_native_call():
     assert xla_flags.native_loops()
     Wd, nbd, seeds, table, ov, band = _problems("cup", 0.5, 6, 2, 1, np.float64)
     tj = growth.ZoneTable(*(jnp.asarray(x) for x in table))
-    # the engine's program (runner._NATIVE: the packed kernel with icr_jax's compiler options)
-    from icr_jax import runner
-    text = runner._NATIVE.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
-                                jnp.bool_(True), queue_capacity=256, key_rows=growth.NATIVE_KEY_ROWS,
-                                row_chunk=growth.NATIVE_ROW_CHUNK).compile().as_text()
+    text = growth._grow_native.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
+                                     jnp.bool_(True), queue_capacity=256, key_rows=growth.NATIVE_KEY_ROWS,
+                                     row_chunk=growth.NATIVE_ROW_CHUNK).compile().as_text()
     entry = text[text.index("ENTRY"):]
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
