@@ -28,9 +28,9 @@ Separately, the engine's lane-kernel calls are compiled with one per-program XLA
 :data:`KERNEL_OPTIONS` (given to their jits by :func:`kernel_jit`, so nothing process-wide
 changes): XLA's CPU compiler then emits fusions with its elemental emitters instead of its
 fusion emitters.  In ``bench/compile_option.py`` (64 cup grasps) that compiles the lane kernel
-in 0.5-0.8x the time, and the warm run times moved only within the run's noise.  The native
+in 0.5-0.83x the time, and the warm run times moved only within the run's noise.  The native
 kernel keeps XLA's defaults (with the option its compile was no faster, and on a 186k-vertex
-cup it ran about 1.8x slower).  A jit of your own around the public kernels compiles with your
+cup it ran 1.41x slower).  A jit of your own around the public kernels compiles with your
 options (``compiler_options=dict(KERNEL_OPTIONS)`` on the outermost ``jax.jit`` gives the
 same).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on import, leaves XLA's
 defaults.  The option names a CPU setting; other backends are expected to ignore it (not
