@@ -48,8 +48,8 @@ OPTION = "xla_cpu_small_while_loop_byte_threshold"
 THRESHOLD = 2_000_000_000
 _EXTRA = "--xla_backend_extra_options="
 
-# jaxlib has known the option since before 0.7, the oldest JAX icr_jax supports (jax.shard_map);
-# XLA refuses an unknown option at compile time, so a JAX that drops it fails every kernel
+# jaxlib knows the option from before 0.8, the oldest JAX icr_jax supports (pyproject.toml);
+# XLA refuses an unknown option at compile time: the engine then names ICR_JAX_KERNEL_OPTIONS=0
 KERNEL_OPTIONS = (() if os.environ.get("ICR_JAX_KERNEL_OPTIONS", "1") == "0"
                   else (("xla_cpu_use_fusion_emitters", False),))
 
