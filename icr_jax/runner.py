@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import growth as _growth
-from .icr import MAX_RUNS, PESSIMISTIC_RUNS, decision_band, finish_problems, resolve_on_host
 from .errors import ICRError
+from .icr import MAX_RUNS, PESSIMISTIC_RUNS, decision_band, finish_problems, resolve_on_host
 from .xla_flags import KERNEL_OPTIONS, kernel_jit, unknown_option
 from .zones import PAD, ZoneTable, host_buffer, zone_table
 
@@ -44,8 +44,8 @@ class ShapeKey(NamedTuple):
 
 # the engine's lane-kernel call, made from the host: a top-level program, so it carries icr_jax's
 # compiler options (xla_flags.kernel_jit), while the public kernel stays a plain jit usable inside
-# any trace.  The native kernel keeps XLA's defaults: with the option its compile was no faster
-# and on a 186k-vertex cup it ran 1.41x slower (bench/compile_option.py).
+# any trace.  The native kernel keeps XLA's defaults: with the option it ran 1.41x slower on a
+# 186k-vertex cup (bench/compile_option.py); the dense strategy's decide_all, not measured, too.
 _LANES = kernel_jit(_growth._grow_many, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
 
 
@@ -81,7 +81,10 @@ class ShapeRegistry:
             return frozenset(self._keys)
 
     def call(self, key: ShapeKey, fn, thunk):
-        """``thunk()`` (a call of jitted ``fn`` with the shape ``key``): (its value, whether it compiled)."""
+        """``thunk()`` (a call of jitted ``fn`` with the shape ``key``): (its value, whether it compiled).
+
+        Raises ICRError, naming ``ICR_JAX_KERNEL_OPTIONS=0``, where XLA does not know the kernels'
+        compiler options."""
         before = _jit_entries(fn)
         try:
             out = thunk()

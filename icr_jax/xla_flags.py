@@ -27,11 +27,11 @@ probe loop and inspects the result, so the kernel choice never rests on the flag
 Separately, the engine's lane-kernel calls are compiled with one per-program XLA option,
 :data:`KERNEL_OPTIONS` (given to their jits by :func:`kernel_jit`, so nothing process-wide
 changes): XLA's CPU compiler then emits fusions with its elemental emitters instead of its
-fusion emitters.  In ``bench/compile_option.py`` (64 cup grasps) that compiles the lane kernel
-in 0.5-0.83x the time, and the warm run times moved only within the run's noise.  The native
-kernel keeps XLA's defaults (with the option its compile was no faster, and on a 186k-vertex
-cup it ran 1.41x slower).  A jit of your own around the public kernels compiles with your
-options (``compiler_options=dict(KERNEL_OPTIONS)`` on the outermost ``jax.jit`` gives the
+fusion emitters, which compiles the lane kernel in 0.71-0.83x the time at warm run times within
+the measurement's noise (``bench/compile_option.py``).  The native kernel and the dense
+strategy keep XLA's defaults (with the option the native kernel ran 1.41x slower on a
+186k-vertex cup).  The public kernels are plain jits; in a jit of your own they compile with
+your options (``compiler_options=dict(KERNEL_OPTIONS)`` on the outermost ``jax.jit`` gives the
 same).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on import, leaves XLA's
 defaults.  The option names a CPU setting; other backends are expected to ignore it (not
 checked on a GPU).
@@ -58,10 +58,11 @@ def kernel_jit(fun=None, *, static_argnames=()):
     """``jax.jit`` of ``fun`` with :data:`KERNEL_OPTIONS` as the program's compiler options (a
     decorator, with or without ``static_argnames``).
 
-    ``fun`` may be a jitted function (its Python function is taken).  XLA accepts compiler
-    options only on the outermost jit of a program, so the result must be called from the host,
-    never inside another trace: the library's public kernels stay plain jits (usable in any
-    jit, vmap or shard_map) and the engine calls such twins of them (runner.py).
+    ``fun`` may be a ``jax.jit``-ted function (its Python function is taken; give its static
+    arguments again).  JAX refuses compiler options on a nested jit (ValueError), so the result
+    must be called from the host, never inside another trace: the library's public kernels stay
+    plain jits (usable in any jit, vmap or shard_map) and the engine calls such twins of them
+    (runner.py).
     """
     if fun is None:
         return lambda f: kernel_jit(f, static_argnames=static_argnames)
@@ -139,7 +140,7 @@ def native_loops(backend: str = "cpu") -> bool:
             return False
         # a body touching 32 kB per step, above XLA's default size limit; a traced trip count,
         # so that XLA cannot unroll the loop away
-        probe = kernel_jit(lambda x, n: lax.fori_loop(0, n, lambda i, x: x * 3 + i, x))
+        probe = jax.jit(lambda x, n: lax.fori_loop(0, n, lambda i, x: x * 3 + i, x))
         text = probe.lower(jnp.zeros((4096,), jnp.int32), jnp.int32(8)).compile().as_text()
         return "xla_cpu_small_call" in text
     except Exception:  # pragma: no cover - an unexpected backend or JAX: use the lane kernel

@@ -72,6 +72,7 @@ def test_turned_off_or_too_late_means_lanes():
     assert flags is None and native is False and chosen is False
 
 
+@pytest.mark.skipif(os.environ.get("ICR_JAX_KERNEL_OPTIONS") == "0", reason="ICR_JAX_KERNEL_OPTIONS=0: XLA's defaults")
 def test_kernel_jit_compiles_with_the_options():
     """kernel_jit's program is compiled with KERNEL_OPTIONS (its code differs from a plain jit's),
     and XLA accepts them."""
@@ -89,6 +90,23 @@ def test_kernel_jit_compiles_with_the_options():
     # the engine's lane-kernel calls are such programs; the native kernel keeps XLA's defaults
     assert runner._LANES.__wrapped__ is growth._grow_many.__wrapped__
     assert runner._SHARDED_LANES.__wrapped__ is runner.sharded_grow.__wrapped__
+
+
+def test_engine_calls_the_lane_kernel_with_the_options_and_the_native_kernel_plainly():
+    """compute_icr_batch's lane-kernel call compiles runner._LANES (not the public jit), and its
+    native-kernel call the plain packed kernel."""
+    import jax
+
+    from icr_jax import runner
+
+    obj, c = icr_obj("cup"), icr.Frictional(mu=0.5, edges=4)
+    g = icr.random_grasps(obj, c, 4, 2, seed=7)
+    jax.clear_caches()
+    lanes = icr.compute_icr_batch(obj, g, c, TWS, kernel="lanes")
+    assert (runner._LANES._cache_size(), growth._grow_many._cache_size()) == (1, 0)
+    native = icr.compute_icr_batch(obj, g, c, TWS, kernel="native")
+    assert growth._grow_native_packed._cache_size() == 1 and runner._LANES._cache_size() == 1
+    np.testing.assert_array_equal(lanes.masks, native.masks)
 
 
 def test_public_kernels_stay_plain_jits():

@@ -34,7 +34,7 @@ TWS = icr.InsphereTWS(0.75)
 DTYPE_PARAMS = [pytest.param(jnp.float32, id="f32"), pytest.param(jnp.float64, id="f64", marks=pytest.mark.slow)]
 
 
-# compiled as the library compiles its kernels (xla_flags.kernel_jit: XLA's options for them)
+# compiled as the engine compiles the lane kernel, whose decisions these are (xla_flags.kernel_jit)
 @kernel_jit(static_argnames=("test", "open_capacity", "key_rows"))
 def _staged(A, e, Wc, band, test, open_capacity, key_rows):
     return inclusion.decide_lanes(test, A, e, Wc, band, open_capacity=open_capacity, key_rows=key_rows)
