@@ -37,7 +37,6 @@ sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, HERE)
 
 B, N = 64, 4
-CASES = [(k, t) for k in ("native", "lanes") for t in ("primitive", "lp")]
 
 
 def child(kernel: str, repeats: int) -> dict:
