@@ -262,7 +262,8 @@ def prepare(obj: GraspObject, grasps, contact: Optional[ContactModel] = None,
       obj: the object.  grasps: (B, N) distinct vertex ids per row.
       contact, tws, test: as ``compute_icr_batch`` (test "primitive" or "lp").
       capacity: the padded sizes (``Capacity``); default: this batch's need (``needed_capacity``)
-        rounded up (R to a multiple of 32), Z = M and Q = S.  Give one to let several batches share compiled kernels.
+        rounded up (Z to at least M, R to a multiple of 32, H to a multiple of 64) and Q = S.
+        Give one to let several batches share compiled kernels.
       dtype: the device dtype, float32 (default) or float64.
     Returns:
       ``Prepared`` with leading axis B; a grasp that is not force closure (or whose TWS is not

@@ -44,8 +44,8 @@ class ShapeKey(NamedTuple):
 
 # the engine's lane-kernel call, made from the host: a top-level program, so it carries icr_jax's
 # compiler options (xla_flags.kernel_jit), while the public kernel stays a plain jit usable inside
-# any trace.  The native kernel keeps XLA's defaults: with the option it ran slower on a
-# 186k-vertex cup (bench/compile_option.py); the dense strategy's decide_all, not measured, too.
+# any trace.  The native kernel keeps XLA's defaults, under which it runs faster (bench/README.md,
+# compile_option.py), and so does the dense strategy's decide_all (not measured).
 _LANES = kernel_jit(_growth._grow_many, static_argnames=("test", "lanes", "queue_capacity", "chunk"))
 
 
