@@ -28,9 +28,9 @@ Separately, the engine's lane-kernel calls are compiled with one per-program XLA
 :data:`KERNEL_OPTIONS` (given to their jits by :func:`kernel_jit`, so nothing process-wide
 changes): XLA's CPU compiler then emits fusions with its elemental emitters instead of its
 fusion emitters, which compiles the lane kernel faster at warm run times within the
-measurement's noise (``bench/compile_option.py``; figures in bench/README.md).  The native kernel and the dense
-strategy keep XLA's defaults (with the option the native kernel ran slower on a 186k-vertex
-cup).  The public kernels are plain jits; in a jit of your own they compile with
+measurement's noise (``bench/compile_option.py``; figures in bench/README.md).  The native
+kernel keeps XLA's defaults, under which it runs faster, and so does the dense strategy
+(not measured).  The public kernels are plain jits; in a jit of your own they compile with
 your options (``compiler_options=dict(KERNEL_OPTIONS)`` on the outermost ``jax.jit`` gives the
 same).  ``ICR_JAX_KERNEL_OPTIONS=0`` in the environment, read on import, leaves XLA's
 defaults.  The option names a CPU setting; other backends are expected to ignore it (not

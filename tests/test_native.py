@@ -128,7 +128,8 @@ def test_an_unknown_compiler_option_is_named():
     from icr_jax import runner
 
     bad = jax.jit(lambda x: x + 1, compiler_options={"xla_no_such_option_for_this_test": False})
-    key = runner.ShapeKey("lanes", "primitive", 1, 1, 1, 6, 1, 1, 1, 1, "float64")
+    key = runner.ShapeKey(kernel="lanes", test="primitive", problems=1, zones=1, rows=1, dim=6, queue=1,
+                          lanes=1, chunk=1, devices=1, dtype="float64")
     with pytest.raises(icr.ICRError, match="ICR_JAX_KERNEL_OPTIONS=0"):
         runner.ShapeRegistry().call(key, bad, lambda: bad(jnp.zeros(3)))
 
