@@ -15,7 +15,7 @@ from scipy.sparse.csgraph import connected_components, shortest_path
 
 from .errors import InvalidOptionError
 
-__all__ = ["vertex_areas", "region_areas", "region_radii", "region_measures", "display_units", "regions_as_masks",
+__all__ = ["vertex_areas", "region_areas", "region_radii", "region_resolved", "RESOLVED_RINGS", "region_measures", "display_units", "regions_as_masks",
            "file_regions", "region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]
 
 
@@ -81,13 +81,53 @@ def region_areas(obj, masks, areas: Optional[np.ndarray] = None) -> np.ndarray:
     return (m.reshape(-1, m.shape[-1]).astype(np.float64) @ a).reshape(m.shape[:-1])
 
 
-def region_radii(obj, masks, seeds) -> np.ndarray:
-    """(..., N) how far each finger may miss in every direction: the shortest distance along the
-    mesh edges (Euclidean edge lengths) from the seed to the nearest vertex outside its region.
+#: a region is *resolved* when some vertex of it lies this many edge rings deep inside it
+RESOLVED_RINGS = 2
 
-    Such a path runs through region vertices until its last edge (the first vertex outside ends
-    it), so all regions are solved by one multi-source Dijkstra on a block-diagonal graph: each
-    region's own edges plus one sink per region joined to the region's boundary vertices.
+
+def region_resolved(obj, masks, seeds) -> np.ndarray:
+    """(..., N) bool: whether each region is resolved at the mesh's spacing: it holds its seed,
+    and some vertex of it together with every vertex within :data:`RESOLVED_RINGS` (2) edges.
+
+    A region thinner than that (the seed alone, a few vertices beside it, a line of vertices
+    along a crease) is a fact about the mesh's spacing more than about the grasp: its area and
+    radius are not physical figures, and refining (``icr.refine``, ``resolution=``) is what tells
+    how large it really is.  The deep vertex need not be the seed: a seed near its region's
+    edge is reported as such by a small radius, not by this flag.
+
+    Args:
+      masks: (..., N, S) bool region masks; seeds: (..., N) seed vertex ids.
+    """
+    m = np.asarray(masks, dtype=bool)
+    shape, S = m.shape[:-1], m.shape[-1]
+    m = m.reshape(-1, S)
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    if seeds.shape != (m.shape[0],):
+        raise InvalidOptionError(f"seeds must have shape {shape}, got {np.shape(seeds)}")
+    T = obj.nbr_table
+    inner = np.hstack([m, np.ones((m.shape[0], 1), bool)])               # the sentinel S counts as inside
+    for _ in range(RESOLVED_RINGS):                                      # erode: keep vertices whose ring is in
+        prob, vert = np.nonzero(inner[:, :S])
+        keep = inner[prob[:, None], T[vert]].all(axis=1)
+        nxt = np.zeros_like(inner)
+        nxt[:, S] = True
+        nxt[prob[keep], vert[keep]] = True
+        inner = nxt
+    has_seed = m[np.arange(len(seeds)), np.clip(seeds, 0, S - 1)] & (seeds >= 0) & (seeds < S)
+    return (has_seed & inner[:, :S].any(axis=1)).reshape(shape)
+
+
+def region_radii(obj, masks, seeds) -> np.ndarray:
+    """(..., N) how far each finger may miss in every direction: the distance from the seed to
+    the region's boundary, along the mesh edges (Euclidean edge lengths).
+
+    The boundary is taken halfway along each edge from a region vertex to a vertex outside
+    (where the area of :func:`region_areas` ends too): the radius is the minimum over such
+    edges (u inside, v outside) of the shortest in-region path seed -> u plus |u v| / 2.  It
+    does not grow with the edge length (a vertex-to-vertex figure would: it counts a whole
+    edge beyond the last tested vertex).  All regions are solved by one multi-source Dijkstra
+    on a block-diagonal graph: each region's own edges plus one sink per region joined to its
+    boundary vertices.
     ``inf`` where the region covers the seed's whole body (no vertex outside is reachable),
     ``nan`` where the region is empty (status not OK) or does not hold its seed.
 
@@ -117,6 +157,7 @@ def region_radii(obj, masks, seeds) -> np.ndarray:
     pos = np.minimum(np.searchsorted(key, k2), max(T - 1, 0))
     inside = (key[pos] == k2) if T else np.zeros(0, bool)
     dst = np.where(inside, pos, T + prob[src])  # outside neighbours all lead to the region's sink
+    w = np.where(inside, w, 0.5 * w)            # ... halfway: the boundary's place
     order = np.lexsort((w, dst, src))           # the shortest of parallel edges first
     src, dst, w = src[order], dst[order], w[order]
     first = np.ones(len(src), bool)

@@ -321,6 +321,8 @@ def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
         "dtype": jnp.dtype(dtype).name,
         "normals": obj.info.get("normals", "given"),
         "numbering": "object",
+        "resolution": (obj.info.get("refined") or {}).get("max_edge"),
+        "surface": (obj.info.get("refined") or {}).get("surface"),
     }
     if obj.info.get("center_fallback"):
         d["center_fallback"] = obj.info["center_fallback"]

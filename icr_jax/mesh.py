@@ -54,6 +54,8 @@ class GraspObject:
       body: (S,) int64 body (connected component of the graph) of every vertex.
       info: what loading did (JSON-ready): the normals policy and source, every change made,
         the welding counts, the number of bodies, the centre used.
+      sites: (K,) int64 sorted vertex ids where grasp samplers place fingers, or None for every
+        vertex (set by :func:`icr_jax.refine`: points of the original surface off its creases).
       nbr_table: (S, Dmax) int32 neighbour lists padded with the sentinel id S (Dmax >= 1), built
         from ``indptr``/``indices`` when the object is made (not an argument; ``replace`` rebuilds it).
     """
@@ -71,6 +73,7 @@ class GraspObject:
     file_ids: Optional[np.ndarray] = None
     body: Optional[np.ndarray] = None
     info: dict = dataclasses.field(default_factory=dict)
+    sites: Optional[np.ndarray] = None
     nbr_table: np.ndarray = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self):

@@ -18,7 +18,7 @@ from typing import Any, Optional
 import jax
 import numpy as np
 
-from .analysis import region_areas, region_radii
+from .analysis import region_areas, region_radii, region_resolved
 
 __all__ = ["Status", "ICRResult", "BatchResult"]
 
@@ -43,16 +43,26 @@ def _regions_of(masks: np.ndarray) -> tuple:
 
 
 class _Measured:
-    """``areas`` and ``radii`` of a result's regions, from its ``masks``, ``obj`` and seeds (the
-    ``_seeds`` property), computed on first access and cached (None where ``obj`` is None)."""
+    """``resolved``, ``areas`` and ``radii`` of a result's regions, from its ``masks``, ``obj``
+    and seeds (the ``_seeds`` property), computed on first access and cached (None where ``obj``
+    is None).  Areas and radii are nan where a region is not resolved: at the mesh's spacing
+    they measure the mesh, not the grasp (``icr_jax.analysis.region_resolved``)."""
+
+    @functools.cached_property
+    def resolved(self) -> Optional[np.ndarray]:
+        return None if self.obj is None else region_resolved(self.obj, self.masks, self._seeds)
 
     @functools.cached_property
     def areas(self) -> Optional[np.ndarray]:
-        return None if self.obj is None else region_areas(self.obj, self.masks)
+        if self.obj is None:
+            return None
+        return np.where(self.resolved, region_areas(self.obj, self.masks), np.nan)
 
     @functools.cached_property
     def radii(self) -> Optional[np.ndarray]:
-        return None if self.obj is None else region_radii(self.obj, self.masks, self._seeds)
+        if self.obj is None:
+            return None
+        return np.where(self.resolved, region_radii(self.obj, self.masks, self._seeds), np.nan)
 
 
 class _Static:
@@ -143,10 +153,12 @@ class ICRResult(_Measured):
       gws: the grasp's GraspWrenchSpace, or None where no hull was built (and from
         ``BatchResult.result(i)``: a batch keeps no hulls).
       obj: the GraspObject the regions are on (None if not known: then no areas or radii).
-    The properties ``areas`` (N,) (region surface areas, mesh units^2; analysis.region_areas; 0 if
-    empty) and ``radii`` (N,) (shortest edge-path distance from each seed to the nearest vertex
-    outside its region, mesh units; analysis.region_radii; inf if the region covers its body, nan
-    if empty) are computed from ``masks`` on first access, so results nobody measures cost nothing.
+    The properties ``resolved`` (N,) bool (the region holds its seed's 2-ring of vertices;
+    analysis.region_resolved), ``areas`` (N,) (region surface areas, mesh units^2;
+    analysis.region_areas) and ``radii`` (N,) (edge-path distance from each seed to its region's
+    boundary, mesh units; analysis.region_radii; inf if the region covers its body) are computed
+    from ``masks`` on first access, so results nobody measures cost nothing; areas and radii are
+    nan where a region is not resolved (empty regions included).
     The property ``regions`` gives N sorted int64 arrays of vertex ids (the seed included;
     empty if not OK), computed from ``masks`` once.
     """
@@ -209,7 +221,16 @@ class ICRResult(_Measured):
             "timing_s": {k: float(v) for k, v in self.timing_s.items()},
             "areas": None if self.areas is None else [_num(x) for x in self.areas],
             "radii": None if self.radii is None else [_num(x) for x in self.radii],
+            "resolved": None if self.resolved is None else [bool(x) for x in self.resolved],
+            "points": self._points(),
         }
+
+    def _points(self):
+        """The seeds' positions, (N, 3) lists in file coordinates (None without obj or valid ids)."""
+        g = np.asarray(self.grasp).reshape(-1)
+        if self.obj is None or g.dtype.kind not in "iu" or not ((g >= 0) & (g < self.obj.num_points)).all():
+            return None
+        return [[float(c) for c in p] for p in self.obj.file_points()[g]]
 
 
 @functools.partial(_pytree, meta=("qhull_options", "messages", "conditions", "obj"))
@@ -234,9 +255,10 @@ class BatchResult(_Measured):
         compiled a new kernel shape, included in "kernel").  The kernels run while the host
         prepares the next grasps, so "hull" + "kernel" + "host" can exceed "total".
       obj: the GraspObject the regions are on (None if not known: then no areas or radii).
-    The properties ``areas`` (B, N) (region surface areas, mesh units^2) and ``radii`` (B, N)
-    (edge-path distance from each seed to the nearest vertex outside its region, mesh units; see
-    icr_jax.analysis) are computed from ``masks`` on first access.
+    The properties ``resolved`` (B, N), ``areas`` (B, N) (region surface areas, mesh units^2) and
+    ``radii`` (B, N) (edge-path distance from each seed to its region's boundary, mesh units)
+    are computed from ``masks`` on first access, as for :class:`ICRResult` (areas and radii nan
+    where a region is not resolved).
     """
 
     grasps: np.ndarray

@@ -144,22 +144,71 @@ def test_region_radii_along_the_edges():
     inner[[6, 7, 8, 11, 12, 13, 16, 17, 18]] = True  # the 3 x 3 block around the centre 12
     masks = np.stack([inner, np.eye(25, dtype=bool)[12], np.ones(25, bool), np.zeros(25, bool)])
     r = analysis.region_radii(obj, masks, [12, 12, 12, 12])
-    # from 12 the nearest outside vertices are 2 steps away (axis paths of length 2, or one
-    # axis edge plus a diagonal: 1 + sqrt 2 > 2); a lone seed: its shortest edge (1); the whole
-    # body: inf; an empty region: nan
-    assert r[0] == pytest.approx(2.0) and r[1] == pytest.approx(1.0) and r[2] == np.inf and np.isnan(r[3])
+    # the boundary lies halfway along each edge leaving the region: from 12 the nearest such
+    # midpoint is 1 + 1/2 away (one axis edge inside, half an axis edge out; a diagonal costs
+    # more); a lone seed: half its shortest edge; the whole body: inf; an empty region: nan
+    assert r[0] == pytest.approx(1.5) and r[1] == pytest.approx(0.5) and r[2] == np.inf and np.isnan(r[3])
     # shapes: (..., N)
     assert analysis.region_radii(obj, masks.reshape(2, 2, 25), [[12, 12], [12, 12]]).shape == (2, 2)
 
 
+def test_radius_does_not_grow_with_the_spacing():
+    """The same physical disc (radius 2.2) on grids of spacing 1 and 1/2: the vertex-to-vertex
+    figure (the old definition) is larger on the coarse grid; the boundary-midpoint radius is
+    never above the disc's radius plus half an edge and does not grow with the spacing."""
+    out = []
+    for n, h in ((9, 1.0), (17, 0.5)):
+        obj = grid(n, n, spacing=(h, h))
+        c = (n * n) // 2
+        m = np.linalg.norm(obj.points - obj.points[c], axis=1) <= 2.2 + 1e-9
+        r = float(analysis.region_radii(obj, m[None], [c])[0])
+        assert r <= 2.2 + h / 2
+        out.append(r)
+    assert out[0] <= out[1]
+
+
+def test_region_resolved_needs_a_vertex_two_rings_deep():
+    obj = grid(9, 9)
+    c = 40                                           # the centre
+    T = obj.nbr_table
+
+    def ring(ids):
+        r = np.unique(np.concatenate([ids, T[ids].ravel()]))
+        return r[r < 81]
+
+    two = np.zeros(81, bool)
+    two[ring(ring(np.array([c])))] = True            # the seed's 2-ring: resolved
+    one = np.zeros(81, bool)
+    one[ring(np.array([c]))] = True                  # its 1-ring only: not
+    short = two.copy()
+    short[ring(ring(np.array([c])))[0]] = False      # one vertex of the 2-ring missing: not
+    line = np.zeros(81, bool)
+    line[36:45] = True                               # a row of vertices through the seed: not
+    side = np.zeros(81, bool)                        # a 2-ring around another vertex, the seed on its edge: yes
+    side[ring(ring(np.array([c + 2])))] = True
+    masks = np.stack([two, one, short, line, side, np.eye(81, dtype=bool)[c], np.zeros(81, bool),
+                      np.ones(81, bool)])
+    got = analysis.region_resolved(obj, masks, [c] * 8)
+    assert got.tolist() == [True, False, False, False, True, False, False, True]
+    assert analysis.region_resolved(obj, masks.reshape(2, 4, 81), [[c] * 4] * 2).shape == (2, 4)
+
+
 def test_results_carry_areas_and_radii(tmp_path):
-    obj = data.cup()
+    obj = icr.refine(data.cup(), 0.004)            # the cup's own regions are a dozen vertices: unresolved
     res = icr.compute_icr(obj, data.CUP_GRASP)
-    np.testing.assert_allclose(res.areas, analysis.region_areas(obj, res.masks))
-    np.testing.assert_allclose(res.radii, analysis.region_radii(obj, res.masks, res.grasp))
+    ok = analysis.region_resolved(obj, res.masks, res.grasp)
+    np.testing.assert_array_equal(res.resolved, ok)
+    assert ok.any()
+    np.testing.assert_allclose(res.areas, np.where(ok, analysis.region_areas(obj, res.masks), np.nan))
+    np.testing.assert_allclose(res.radii, np.where(ok, analysis.region_radii(obj, res.masks, res.grasp), np.nan))
     b = icr.compute_icr_batch(obj, [data.CUP_GRASP, data.CUP_GRASP[::-1]])
     np.testing.assert_allclose(b.areas[0], res.areas)
     np.testing.assert_allclose(b.radii[1], res.radii[::-1])
+    np.testing.assert_array_equal(b.resolved[1], res.resolved[::-1])
     j = res.to_json()
-    assert j["areas"] == pytest.approx(list(res.areas)) and j["radii"] == pytest.approx(list(res.radii))
-    assert ((res.radii > 0) & (res.radii < 0.05)).all() and ((res.areas > 0) & (res.areas < 1e-3)).all()
+    assert j["resolved"] == [bool(x) for x in ok]
+    assert [a is None for a in j["areas"]] == [not x for x in ok]   # unresolved: no physical figure
+    assert [a for a in j["areas"] if a is not None] == pytest.approx(list(res.areas[ok]))
+    assert [r for r in j["radii"] if r is not None] == pytest.approx(list(res.radii[ok]))
+    np.testing.assert_allclose(j["points"], obj.file_points()[res.grasp])
+    assert ((res.radii[ok] > 0) & (res.radii[ok] < 0.05)).all() and ((res.areas[ok] > 0) & (res.areas[ok] < 1e-3)).all()
