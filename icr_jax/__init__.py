@@ -23,7 +23,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "xla_flags": ("use_native_loops", "native_loops"),
     "cache": ("enable_compilation_cache",),
-    "mesh": ("load_object", "from_trimesh", "from_arrays", "GraspObject"),
+    "mesh": ("load_object", "from_trimesh", "from_arrays", "GraspObject", "MeshWarning"),
     "refinement": ("refine",),
     "contact": ("Frictionless", "Frictional", "SoftFinger"),
     "wrenches": ("primitive_wrenches",),
@@ -35,6 +35,7 @@ _EXPORTS = {
     "result": ("ICRResult", "Status", "BatchResult"),
     "batch": ("compute_icr_batch",),
     "sampling": ("random_grasps",),
+    "grasp_search": ("best_grasp",),
     "engine": ("Engine", "EngineCache"),
     "method": ("Method",),
     "errors": ("ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError",
@@ -48,7 +49,7 @@ __all__ = [name for names in _EXPORTS.values() for name in names]
 if _TYPE_CHECKING:   # what static tools (type checkers, editors) see; the same names as _EXPORTS
     from .xla_flags import use_native_loops, native_loops  # noqa: F401
     from .cache import enable_compilation_cache  # noqa: F401
-    from .mesh import load_object, from_trimesh, from_arrays, GraspObject  # noqa: F401
+    from .mesh import load_object, from_trimesh, from_arrays, GraspObject, MeshWarning  # noqa: F401
     from .refinement import refine  # noqa: F401
     from .contact import Frictionless, Frictional, SoftFinger  # noqa: F401
     from .wrenches import primitive_wrenches  # noqa: F401
@@ -60,6 +61,7 @@ if _TYPE_CHECKING:   # what static tools (type checkers, editors) see; the same 
     from .result import ICRResult, Status, BatchResult  # noqa: F401
     from .batch import compute_icr_batch  # noqa: F401
     from .sampling import random_grasps  # noqa: F401
+    from .grasp_search import best_grasp  # noqa: F401
     from .engine import Engine, EngineCache  # noqa: F401
     from .method import Method  # noqa: F401
     from .errors import (ICRError, InvalidMeshError, InvalidGraspError, InvalidContactError,  # noqa: F401

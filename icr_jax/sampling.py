@@ -69,7 +69,8 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
                   count: int = 1, seed: Union[int, np.random.SeedSequence] = 0, min_radius: float = 1e-10,
                   max_tries: Optional[int] = None, tws: Optional[TaskWrenchSpace] = None,
                   return_hulls: bool = False, threads: Optional[int] = None, hull_memory: Optional[int] = None,
-                  screen: bool = True, pool: Optional[Executor] = None, wrenches: Optional[np.ndarray] = None):
+                  screen: bool = True, pool: Optional[Executor] = None, wrenches: Optional[np.ndarray] = None,
+                  among=None):
     """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
 
     Deterministic for a seed (numpy's PCG64 from ``numpy.random.default_rng(seed)``).  A candidate
@@ -92,6 +93,8 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
       pool: a ``concurrent.futures.Executor`` to run Qhull in (default: a pool of ``threads``
         threads made for this call).
       wrenches: the caller's ``wrench_table(obj, contact)`` (S, M, K) float64; None: computed here.
+      among: (K,) vertex ids to draw fingers from (e.g. ``obj.sites``, as :func:`best_grasp` does);
+        None: every vertex.
     Returns:
       (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:
@@ -102,6 +105,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     threads = thread_count(threads)
     budget = np.inf if hull_memory is None else int(hull_memory)
     W64 = wrench_table(obj, contact) if wrenches is None else _check_wrenches(obj, contact, wrenches)
+    ids = None if among is None else _check_among(obj, among, n_fingers)
     rng = np.random.default_rng(seed)
     max_tries = max_tries if max_tries is not None else 200 * count + 1000
 
@@ -121,14 +125,27 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     else:
         ctx = nullcontext(pool)
     with ctx as ex:
-        out, hulls = _draw(obj.num_points, W64, rng, n_fingers, count, max_tries, min_radius,
-                           screen and min_radius >= 0, hull, ex, threads, budget)
+        out, hulls = _draw(obj.num_points if ids is None else ids, W64, rng, n_fingers, count, max_tries,
+                           min_radius, screen and min_radius >= 0, hull, ex, threads, budget)
     grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
     return (grasps, hulls) if return_hulls else grasps
 
 
+def _check_among(obj, among, n_fingers) -> np.ndarray:
+    from .mesh import vertex_ids
+
+    ids = np.unique(vertex_ids(among, obj.num_points, "candidate vertex id").reshape(-1))
+    if len(ids) < n_fingers:
+        raise InvalidGraspError(f"{n_fingers} fingers need {n_fingers} distinct candidate vertices; "
+                                f"only {len(ids)} given")
+    return ids
+
+
 def _draw(S, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex, threads, budget):
-    """The drawing loop of random_grasps: (kept candidates, their hulls or None past ``budget``)."""
+    """The drawing loop of random_grasps: (kept candidates, their hulls or None past ``budget``).
+
+    ``S``: the vertex count (draw from every vertex) or an array of candidate ids (``rng.choice``
+    draws from its elements)."""
     K = W64.shape[2]
     out, hulls, tries = [], [], 0
     kept = hulled = 0
