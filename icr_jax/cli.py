@@ -27,9 +27,12 @@ import json
 import math
 import os
 import sys
+import warnings
 from typing import Callable, NamedTuple, Optional, Sequence
 
-from .cli_report import _out, in_numbering, print_summary, write_json
+import numpy as np
+
+from .cli_report import _out, print_summary, with_file_ids, write_json
 
 __all__ = ["main", "build_parser", "default_commands", "Command", "COMMAND_MODULES", "CLIError",
            "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
@@ -121,12 +124,49 @@ def add_model_arguments(p: argparse.ArgumentParser, positional: bool = True) -> 
 
 
 def add_ids_argument(p: argparse.ArgumentParser) -> None:
-    """--ids: the numbering of grasp and region ids on the command line and in the JSON."""
-    p.add_argument("--ids", choices=("file", "object"), default="file",
-                   help="vertex numbering of --grasp and of the printed and saved regions: 'file' = "
-                        "positions in the file's vertex list (a region lists every file vertex welded "
-                        "into it), 'object' = the welded object's own ids. The same for a clean file "
-                        "(default: %(default)s); the JSON records it as 'numbering'")
+    """--ids: the numbering in which the --grasp ids are read."""
+    p.add_argument("--ids", choices=("object", "file"), default="object",
+                   help="numbering of the --grasp ids typed: 'object' = the welded object's ids, the ones "
+                        "everything printed and saved uses (and random grasps, sweeps and the PNG legend); "
+                        "'file' = positions in the file's vertex list. The same for a clean file. Output is "
+                        "always in object ids; where they differ the JSON adds 'file_ids' "
+                        "(default: %(default)s)")
+
+
+def _resolution(text: str):
+    """argparse type of --resolution: a length in mesh units, 'auto' or 'none'."""
+    t = text.strip().lower()
+    if t in ("auto", "none"):
+        return t
+    return _number("float", 0.0, lo_open=True)(text)
+
+
+def add_resolution_arguments(p: argparse.ArgumentParser) -> None:
+    """--resolution, --surface, --crease-angle: the surface the regions are computed on."""
+    from .refinement import AUTO_RESOLUTION, CREASE_ANGLE
+
+    g = p.add_argument_group("surface (refinement)")
+    g.add_argument("--resolution", type=_resolution, default=None, metavar="LENGTH|auto|none",
+                   help="refine the mesh until every edge is at most LENGTH (mesh units) long; 'auto' = "
+                        f"{AUTO_RESOLUTION:g} x the bounding-box diagonal, where region areas have "
+                        "converged (bench/convergence.py); 'none' = the mesh as given. Default: 'auto' for a "
+                        "file, 'none' for the bundled cup")
+    g.add_argument("--surface", choices=("smooth", "flat"), default="smooth",
+                   help="normals of the vertices refining adds: 'smooth' = blended from the original faces' "
+                        "corner normals, creases kept sharp; 'flat' = each face's own normal "
+                        "(default: %(default)s)")
+    g.add_argument("--crease-angle", type=_number("float", 0.0, 180.0), default=CREASE_ANGLE, metavar="DEG",
+                   dest="crease_angle",
+                   help="with --surface smooth: an edge whose two faces' normals differ by more than DEG "
+                        "degrees stays sharp (default: %(default)s)")
+
+
+def _point(text: str):
+    """argparse type of one --points entry: X,Y,Z."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"a contact point is X,Y,Z (three numbers), got {text!r}")
+    return tuple(_number("float")(t) for t in parts)
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:
@@ -207,15 +247,24 @@ def enable_x64_if(args: argparse.Namespace) -> None:
         jax.config.update("jax_enable_x64", True)
 
 
-def load_model(name: str, center: str = "mass", normals: str = "auto"):
-    """The GraspObject named on the command line ('cup' or a path)."""
+def is_bundled(name: str) -> bool:
+    """Whether MODEL names the bundled cup (the word 'cup', no such file here)."""
+    return name == "cup" and not os.path.exists(name)
+
+
+def load_model(name: str, center: str = "mass", normals: str = "auto", resolution=None,
+               surface: str = "smooth", crease_angle: Optional[float] = None):
+    """The GraspObject named on the command line ('cup' or a path), refined as asked
+    (``resolution``: a length, "auto", "none" or None; as :func:`icr_jax.load_object`)."""
     from . import data
     from .mesh import load_object
+    from .refinement import CREASE_ANGLE
 
     c = None if center == "file" else center
-    if name == "cup" and not os.path.exists(name):
+    if is_bundled(name):
         name = data.path("cup.obj")
-    return load_object(name, center=c, normals=normals)
+    return load_object(name, center=c, normals=normals, resolution=resolution, surface=surface,
+                       crease_angle=CREASE_ANGLE if crease_angle is None else crease_angle)
 
 
 def contact_from_args(args: argparse.Namespace):
@@ -255,34 +304,100 @@ def parse_views(text: str) -> tuple:
 
 def _configure_compute(p: argparse.ArgumentParser) -> None:
     add_model_arguments(p)
-    p.add_argument("--grasp", type=_vertex_id, nargs="+", metavar="ID",
-                   help="the grasp: one 0-based vertex id per finger (numbering: --ids). "
-                        "Optional for MODEL 'cup' (default: icr_jax.data.CUP_GRASP, a 4-finger grasp)")
-    add_ids_argument(p)
+    add_resolution_arguments(p)
+    g = p.add_argument_group("the grasp (default: a random force-closure grasp; CUP_GRASP for the cup)")
+    g.add_argument("--grasp", type=_vertex_id, nargs="+", metavar="ID",
+                   help="one 0-based vertex id per finger (numbering: --ids), at the resolution used")
+    g.add_argument("--points", type=_point, nargs="+", metavar="X,Y,Z",
+                   help="one contact point per finger, in the mesh's units and file coordinates; each is "
+                        "snapped to the nearest vertex at the resolution used (the distance is printed)")
+    g.add_argument("--fingers", type=_number("int", 1), default=4, metavar="N",
+                   help="fingers of a drawn grasp (default: %(default)s)")
+    g.add_argument("--seed", type=_number("int", 0), default=0,
+                   help="seed of the drawn grasp: the same seed gives the same grasp at every resolution "
+                        "(default: %(default)s)")
+    g.add_argument("--best", type=_number("int", 1), default=1, metavar="K",
+                   help="draw K force-closure grasps and keep the most forgiving one (the largest smallest "
+                        "region radius; ties: the earliest draw) (default: %(default)s, a random grasp)")
+    add_ids_argument(g)
     add_contact_arguments(p)
     add_tws_arguments(p)
     add_test_arguments(p)
     add_output_arguments(p)
 
 
-def _run_compute(args: argparse.Namespace) -> int:
+def _choose_grasp(args, obj, contact, tws):
+    """(object ids, how they were chosen: a line for stdout or "", its ICRResult if computed)."""
     from . import data
+
+    given = [x is not None for x in (args.grasp, args.points)]
+    if sum(given) > 1:
+        raise CLIError("give the grasp one way: --grasp or --points")
+    if args.grasp is not None:
+        if args.ids == "file":
+            ids = obj.to_object_ids(args.grasp).tolist()
+            return ids, (f"grasp typed as file ids {' '.join(map(str, args.grasp))}: object ids "
+                         f"{' '.join(map(str, ids))}"), None
+        return list(args.grasp), "", None
+    if args.points is not None:
+        return (*_snap_points(obj, args.points), None)
+    drawn = args.best > 1 or args.fingers != 4 or args.seed != 0
+    if is_bundled(args.model) and not drawn:   # original vertices keep their ids at every resolution
+        return list(data.CUP_GRASP), "", None
+    from .grasp_search import best_grasp
+
+    b = best_grasp(obj, contact, tws, n_fingers=args.fingers, count=args.best, seed=args.seed, test=args.test,
+                   explore=args.explore)
+    what = (f"random force-closure grasp (seed {args.seed})" if args.best == 1 else
+            f"the most forgiving of {args.best} random force-closure grasps (seed {args.seed}; draw "
+            f"{b.index + 1}, smallest region radius {_length(obj, b.min_radius)})")
+    return b.grasp.tolist(), f"{what}: vertex ids {' '.join(map(str, b.grasp.tolist()))}", b.result
+
+
+def _length(obj, x) -> str:
+    from .analysis import display_units
+
+    unit, k = display_units(obj)
+    return f"{x * k:.4g} {unit or 'units'}"
+
+
+def _snap_points(obj, points):
+    """Each point to the nearest vertex: (ids, a line giving the snap distances)."""
+    from scipy.spatial import cKDTree
+
+    P = obj.file_points()
+    d, ids = cKDTree(P).query(np.asarray(points, dtype=np.float64))
+    ids = [int(i) for i in np.atleast_1d(ids)]
+    if len(set(ids)) < len(ids):
+        raise CLIError(f"two --points snap to one vertex ({ids}); give points farther apart or refine")
+    text = ", ".join(f"{i} ({_length(obj, x)} away)" for i, x in zip(ids, np.atleast_1d(d)))
+    return ids, f"--points snapped to vertices {text}"
+
+
+def _run_compute(args: argparse.Namespace) -> int:
+    from .errors import ICRError
     from .icr import compute_icr
 
     views = args.views
     enable_x64_if(args)
     contact = contact_from_args(args)
     tws = tws_from_args(args)
-    obj = load_model(args.model, args.center, args.normals)
-    grasp = args.grasp
-    if grasp is None:
-        if args.model != "cup":
-            raise CLIError("--grasp is required (one vertex id per finger) unless MODEL is 'cup'")
-        grasp = list(data.CUP_GRASP)
-    elif args.ids == "file":
-        grasp = obj.to_object_ids(grasp).tolist()
-    res = compute_icr(obj, grasp, contact=contact, tws=tws, test=args.test, explore=args.explore)
-    payload = in_numbering(obj, res.to_json(), args.ids)
+    resolution = args.resolution or ("none" if is_bundled(args.model) else "auto")
+    obj = load_model(args.model, args.center, args.normals, resolution, args.surface, args.crease_angle)
+    if refinement_line(obj):
+        _out(args, refinement_line(obj))
+    grasp, how, res = _choose_grasp(args, obj, contact, tws)
+    if how:
+        _out(args, how)
+    try:
+        if res is None:
+            res = compute_icr(obj, grasp, contact=contact, tws=tws, test=args.test, explore=args.explore)
+    except ICRError as exc:
+        if args.grasp is not None and args.ids == "file":
+            raise CLIError(f"grasp {' '.join(map(str, args.grasp))} (file ids; object ids "
+                           f"{' '.join(map(str, grasp))}): {exc}") from None
+        raise
+    payload = with_file_ids(obj, res.to_json())
     print_summary(args, obj, payload)
     if args.json:
         write_json(args.json, payload)
@@ -291,6 +406,16 @@ def _run_compute(args: argparse.Namespace) -> int:
         _render(obj, res, args.png, views, args.dpi, args.title)
         _out(args, f"wrote {args.png}")
     return 0
+
+
+def refinement_line(obj) -> str:
+    """What refining did, for stdout ("" for a mesh used as given)."""
+    r = obj.info.get("refined")
+    if not r:
+        return ""
+    crease = f", creases above {r['crease_angle']:g} deg kept" if r["surface"] == "smooth" else ""
+    return (f"refined to edges of at most {_length(obj, r['max_edge'])}: {r['original_vertices']} -> "
+            f"{obj.num_points} vertices, {r['surface']} surface{crease} (--resolution none: the mesh as given)")
 
 
 def _render(obj, result, path, views, dpi, title):
@@ -336,7 +461,8 @@ def _run_render(args: argparse.Namespace) -> int:
     conds = payload.get("conditions") or {}
     center = conds.get("origin", "mass")
     pol = args.normals or (conds.get("normals") if conds.get("normals") in ("auto", "file", "geometry") else "auto")
-    obj = load_model(args.model, center if center in ("mass", "centroid", "file") else "mass", pol)
+    obj = load_model(args.model, center if center in ("mass", "centroid", "file") else "mass", pol,
+                     conds.get("resolution"), conds.get("surface") or "smooth", conds.get("crease_angle"))
     nv = conds.get("num_vertices")
     if nv is not None and nv != obj.num_points:
         raise CLIError(f"{args.result} was computed on a mesh with {nv} vertices; {args.model} has "
@@ -436,11 +562,22 @@ def main(argv: Optional[Sequence[str]] = None, commands: Optional[Sequence[Comma
     from .xla_flags import use_native_loops; use_native_loops()  # noqa: E702 - before JAX starts
     parser = build_parser(commands)
     args = parser.parse_args(argv)
-    from .errors import ICRError
-
     if not args.no_compile_cache:
         from .cache import enable_compilation_cache
         enable_compilation_cache()
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning
+        return _run(args)
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning as the command line shows it: ``warning: <message>`` on one line of stderr."""
+    print(f"warning: {' '.join(str(message).split())}", file=sys.stderr if file is None else file)
+
+
+def _run(args) -> int:
+    from .errors import ICRError
+
     try:
         return int(args._run(args) or 0)
     except argparse.ArgumentTypeError as exc:  # a value checked after parsing (e.g. --views)

@@ -1,7 +1,8 @@
 """What ``icr-jax compute`` prints and saves: the readable summary of a result and its JSON file.
 
-The payload everywhere is the dict of :meth:`icr_jax.result.ICRResult.to_json`; :func:`in_numbering`
-puts its vertex ids into the numbering chosen with ``--ids`` before it is printed or written.
+The payload everywhere is the dict of :meth:`icr_jax.result.ICRResult.to_json`, in the object's
+own vertex ids (the ones random grasps, sweeps and the pictures use); :func:`with_file_ids` adds
+the file's ids beside them where welding or refining made the two differ.
 """
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import json
 import os
 import textwrap
 
-__all__ = ["write_json", "print_summary", "in_numbering"]
+__all__ = ["write_json", "print_summary", "with_file_ids"]
 
 def write_json(path: str, payload: dict) -> None:
     """Write ``payload`` as JSON, creating parent directories."""
@@ -54,8 +55,23 @@ def _describe_tws(t: dict, radius) -> str:
     return str(t.get("kind"))
 
 
+def _finger_line(n, seed, size, payload, unit, k) -> str:
+    """One finger's line: its size, and its area and radius where the region is resolved."""
+    resolved = (payload.get("resolved") or [None] * (n + 1))[n]
+    a = (payload.get("areas") or [None] * (n + 1))[n]
+    rad = (payload.get("radii") or [None] * (n + 1))[n]
+    text = f"  finger {n + 1}  seed {seed:>6}  {size:5d} vertices"
+    if payload.get("status") != "ok":
+        return text + ":"
+    if resolved is False:
+        return text + ", not resolved at this resolution (no area or radius; refine: a smaller --resolution):"
+    area = f", area {a * k * k:.4g} {unit + '^2' if unit else 'units^2'}" if a is not None else ""
+    radius = f", radius {rad * k:.4g} {unit or 'units'}" if rad is not None else ", radius: the whole body"
+    return text + area + radius + ":"
+
+
 def print_summary(args, obj, payload: dict) -> None:
-    """The readable account of one result (``ICRResult.to_json()`` layout)."""
+    """The readable account of one result (``ICRResult.to_json()`` layout, object ids)."""
     if getattr(args, "quiet", False):
         return
     c = payload.get("conditions", {})
@@ -73,17 +89,9 @@ def print_summary(args, obj, payload: dict) -> None:
     from .analysis import display_units
 
     unit, k = display_units(obj)
-    areas, radii = payload.get("areas") or [], payload.get("radii") or []
-    if payload.get("numbering") == "file" and obj.welded:
-        _out(args, "  (vertex ids in the file's numbering)")
     for n, r in enumerate(payload["regions"]):
         seed = grasp[n] if n < len(grasp) else "?"
-        a = areas[n] if n < len(areas) else None
-        rad = radii[n] if n < len(radii) else None
-        size = (f", area {a * k * k:.4g} {unit + '^2' if unit else 'units^2'}" if a is not None else "") + \
-               (f", radius {rad * k:.4g} {unit or 'units'}" if rad is not None else
-                (", radius: the whole body" if n < len(radii) and payload.get("status") == "ok" else ""))
-        _out(args, f"  finger {n + 1}  seed {seed:>6}  {len(r):5d} vertices{size}:")
+        _out(args, _finger_line(n, seed, len(r), payload, unit, k))
         _out(args, _ids_text(r))
     t = payload.get("timing_s", {})
     extra = ""
@@ -94,15 +102,17 @@ def print_summary(args, obj, payload: dict) -> None:
                f"host {t.get('host', 0):.3f} s){extra}")
 
 
-def in_numbering(obj, payload: dict, ids: str) -> dict:
-    """The to_json payload with its regions and grasp in numbering ``ids`` ("file" or "object")."""
+def with_file_ids(obj, payload: dict) -> dict:
+    """The to_json payload (object ids) plus, where the file's numbering differs, ``file_ids``:
+    ``{"grasp": [...], "regions": [[...], ...]}``, the file vertex ids behind the grasp (-1 for
+    a vertex refining added) and every file vertex welded into each region."""
     from .analysis import file_regions
 
-    payload["numbering"] = ids
-    payload.setdefault("conditions", {})["numbering"] = ids
-    if ids == "file":
-        c = payload["conditions"]
-        if c.get("grasp") is not None:
-            c["grasp"] = [int(x) for x in obj.to_file_ids(c["grasp"])]
-        payload["regions"] = [[int(v) for v in r] for r in file_regions(obj, payload["regions"])]
+    if obj.welded or obj.num_points != len(obj.file_map):
+        c = payload.get("conditions", {})
+        grasp = c.get("grasp")
+        payload["file_ids"] = {
+            "grasp": None if grasp is None else [int(x) for x in obj.to_file_ids(grasp)],
+            "regions": [[int(v) for v in r] for r in file_regions(obj, payload["regions"])],
+        }
     return payload

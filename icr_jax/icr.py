@@ -323,6 +323,7 @@ def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
         "numbering": "object",
         "resolution": (obj.info.get("refined") or {}).get("max_edge"),
         "surface": (obj.info.get("refined") or {}).get("surface"),
+        "crease_angle": (obj.info.get("refined") or {}).get("crease_angle"),
     }
     if obj.info.get("center_fallback"):
         d["center_fallback"] = obj.info["center_fallback"]

@@ -398,7 +398,8 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
 
 
 def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.ndarray]] = "mass",
-                inward_normals: Optional[np.ndarray] = None, normals: str = "auto") -> GraspObject:
+                inward_normals: Optional[np.ndarray] = None, normals: str = "auto", resolution=None,
+                surface: str = "smooth", crease_angle: Optional[float] = None) -> GraspObject:
     """Load a mesh file: ``.obj``, ``.stl`` (binary or ASCII), ``.ply``, ``.off``, ``.glb``, ``.gltf``.
 
     The file becomes a surface (:mod:`icr_jax.welding`): corners at one position (exactly
@@ -432,7 +433,18 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
       inward_normals: optional normals that replace the file's, (V, 3) in file numbering or
         (S, 3) in object numbering (checked unit to 1e-6, used as given).
       normals: ``"auto"``, ``"file"`` or ``"geometry"``.
+      resolution: refine the loaded surface (:func:`icr_jax.refine`) until every edge is at most
+        this long: a length in the mesh's units, ``"auto"`` (``refinement.AUTO_RESOLUTION`` x the
+        bounding-box diagonal, the command line's default for a file), or None / ``"none"``
+        (default: the mesh as given, as icrcpp).  The command line with the same value gives
+        the same object.
+      surface, crease_angle: the surface model of the refinement (``"smooth"`` or ``"flat"``;
+        degrees, default ``refinement.CREASE_ANGLE``); see :mod:`icr_jax.refinement`.
     """
+    from .refinement import CREASE_ANGLE, SURFACES, refine, resolve_resolution
+
+    if surface not in SURFACES:
+        raise InvalidMeshError(f"surface must be one of {SURFACES}, got {surface!r}")
     if not isinstance(path, (str, os.PathLike)):
         raise InvalidMeshError(f"a mesh path must be a string or path, got {type(path).__name__}: {path!r}")
     path = os.fspath(path)
@@ -445,10 +457,14 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
     raw = formats.read_mesh(path)
     name = os.path.basename(path)
     try:
-        return _from_raw(raw, center, inward_normals, normals, name)
+        obj = _from_raw(raw, center, inward_normals, normals, name)
     except InvalidMeshError as exc:
         msg = str(exc)
         raise InvalidMeshError(msg if (name in msg or path in msg) else f"{path}: {msg}") from None
+    h = resolve_resolution(obj, resolution)
+    if h is None:
+        return obj
+    return refine(obj, h, surface=surface, crease_angle=CREASE_ANGLE if crease_angle is None else crease_angle)
 
 
 def from_trimesh(mesh, center: Optional[Union[str, np.ndarray]] = "mass",

@@ -89,12 +89,29 @@ def test_compute_options_match_library(tmp_path, capsys, extra, kwargs):
     assert payload["conditions"]["origin"] == ("file" if center is None else "mass")
 
 
-def test_compute_model_path_needs_grasp(tmp_path, capsys):
+def test_compute_on_a_file_draws_a_reproducible_grasp(tmp_path, capsys, cup):
+    """Without --grasp a file gets a random force-closure grasp: the same for the same seed, the
+    best of K by its smallest region radius, on the grasp candidates, reported in the JSON."""
     path = data.path("cup.obj")
-    rc, out, err = run_main(["compute", path, "--json", tmp_path / "x.json"], capsys)
-    assert rc == 1
-    assert "--grasp" in one_line_error(err)
-    rc, out, err = run_main(["compute", path, "--grasp", *data.CUP_GRASP, "--json", tmp_path / "x.json"], capsys)
+    got = []
+    for k, seed in ((1, 3), (1, 3), (1, 4), (3, 3)):
+        j = tmp_path / f"d{k}{seed}.json"
+        rc, out, err = run_main(["compute", path, "--resolution", "none", "--seed", seed, "--best", k,
+                                 "--fingers", 3, "--json", j], capsys)
+        assert rc == 0, err
+        p = json.loads(j.read_text())
+        assert p["status"] == "ok" and len(p["conditions"]["grasp"]) == 3
+        assert p["conditions"]["resolution"] is None and p["conditions"]["surface"] is None
+        np.testing.assert_allclose(p["points"], cup.file_points()[p["conditions"]["grasp"]])
+        assert f"vertex ids {' '.join(map(str, p['conditions']['grasp']))}" in out
+        got.append(p["conditions"]["grasp"])
+    assert got[0] == got[1] and got[0] != got[2]
+    b = icr.best_grasp(cup, n_fingers=3, count=3, seed=3)
+    assert got[3] == b.grasp.tolist() and b.scores[b.index] == b.scores.max()
+    rc, out, err = run_main(["compute", path, "--grasp", *data.CUP_GRASP, "--points", "0,0,0"], capsys)
+    assert rc == 1 and "one way" in one_line_error(err)
+    rc, out, err = run_main(["compute", path, "--resolution", "none", "--grasp", *data.CUP_GRASP,
+                             "--json", tmp_path / "x.json"], capsys)
     assert rc == 0, err
     assert json.loads((tmp_path / "x.json").read_text())["conditions"]["model"] == "cup.obj"
 
@@ -265,17 +282,29 @@ def test_compute_in_either_numbering(tmp_path, capsys, cup, unreferenced_obj, id
     shift = 2 if ids == "file" else 0
     grasp = [g + shift for g in data.CUP_GRASP]
     out_json = tmp_path / "r.json"
-    rc, out, err = run_main(["compute", unreferenced_obj, "--grasp", *grasp, "--ids", ids, "--json", out_json], capsys)
+    rc, out, err = run_main(["compute", unreferenced_obj, "--resolution", "none", "--grasp", *grasp, "--ids", ids,
+                             "--tws", "sphere", "--radius", "1e-4", "--json", out_json], capsys)
     assert rc == 0, err
     payload = json.loads(out_json.read_text())
-    want = icr.compute_icr(cup, data.CUP_GRASP)
-    assert payload["numbering"] == ids and payload["conditions"]["numbering"] == ids
-    assert payload["regions"] == [(r + shift).tolist() for r in want.regions]
-    assert payload["conditions"]["grasp"] == grasp
-    np.testing.assert_allclose(payload["areas"], want.areas)
-    np.testing.assert_allclose(payload["radii"], want.radii)
+    want = icr.compute_icr(cup, data.CUP_GRASP, tws=icr.SphereTWS(1e-4))
+    assert want.resolved.any()
+    # typed ids are read in --ids; everything printed and saved is in object ids, the file's beside them
+    assert payload["conditions"]["numbering"] == "object"
+    assert payload["regions"] == [r.tolist() for r in want.regions]
+    assert payload["conditions"]["grasp"] == list(data.CUP_GRASP)
+    assert payload["file_ids"] == {"grasp": [g + 2 for g in data.CUP_GRASP],
+                                   "regions": [(r + 2).tolist() for r in want.regions]}
+    assert payload["sizes"] == [len(r) for r in payload["regions"]]
+    assert payload["resolved"] == want.resolved.tolist()
+    n = int(np.argmax(want.resolved))
+    np.testing.assert_allclose(payload["areas"][n], want.areas[n])
+    np.testing.assert_allclose(payload["radii"][n], want.radii[n])
+    for k, r in enumerate(want.regions):   # stdout counts the same vertices as the JSON
+        assert f"finger {k + 1}  seed {data.CUP_GRASP[k]:>6}  {len(r):5d} vertices" in out
     # printed in mm (the cup is in metres)
-    assert f"area {want.areas[0] * 1e6:.4g} mm^2, radius {want.radii[0] * 1e3:.4g} mm" in out
+    assert f"area {want.areas[n] * 1e6:.4g} mm^2, radius {want.radii[n] * 1e3:.4g} mm" in out
+    if ids == "file":
+        assert f"file ids {' '.join(map(str, grasp))}" in out
     # render reads the numbering back
     png = tmp_path / "r.png"
     rc, out, err = run_main(["render", out_json, "--model", unreferenced_obj, "--png", png, "--dpi", 30], capsys)
@@ -284,8 +313,8 @@ def test_compute_in_either_numbering(tmp_path, capsys, cup, unreferenced_obj, id
 
 @pytest.mark.filterwarnings("ignore::icr_jax.mesh.MeshWarning")
 def test_dropped_file_id_is_a_clear_error(capsys, unreferenced_obj):
-    rc, out, err = run_main(["compute", unreferenced_obj, "--grasp", 0, 575, 918, 1154], capsys)
-    assert rc == 1 and "dropped" in one_line_error(err)
+    rc, out, err = run_main(["compute", unreferenced_obj, "--ids", "file", "--grasp", 0, 575, 918, 1154], capsys)
+    assert rc == 1 and "file vertex id 0 was dropped" in one_line_error(err)   # quoted as typed
 
 
 def _write_with_file_normals(p, cup):
@@ -302,9 +331,12 @@ def test_normals_option(tmp_path, capsys, cup):
     want = icr.compute_icr(cup, data.CUP_GRASP)
     for pol in ("auto", "geometry"):
         j = tmp_path / f"{pol}.json"
-        with pytest.warns(icr.mesh.MeshWarning) if pol == "auto" else _nothing():
-            rc, out, err = run_main(["compute", p, "--grasp", *data.CUP_GRASP, "--normals", pol, "--json", j], capsys)
+        rc, out, err = run_main(["compute", p, "--resolution", "none", "--grasp", *data.CUP_GRASP, "--normals", pol,
+                                 "--json", j], capsys)
         assert rc == 0, err
+        warned = [ln for ln in err.splitlines() if ln.strip()]
+        # a warning is one line, "warning: ...", with no source line
+        assert (len(warned) == 1 and warned[0].startswith("warning: out.obj: ")) if pol == "auto" else not warned
         payload = json.loads(j.read_text())
         assert payload["conditions"]["normals"] == pol
         if pol == "auto":
