@@ -322,8 +322,11 @@ def _build(points_file, normals, faces, center, name, file_map=None, file_ids=No
 def _weld_report(w: welding.Welded, V: int) -> list:
     out = []
     if w.merged:
+        why = (f"{welding.WELD_TOL:g} x bounding-box diagonal" if w.tol_rule == "diagonal" else
+               f"{welding.FLOAT32_ULPS} float32 ULPs at the largest |coordinate|, above "
+               f"{welding.WELD_TOL:g} x bounding-box diagonal")
         out.append(f"{w.merged} of {V} file vertices welded into others at the same position "
-                   f"(tolerance {welding.WELD_TOL:g} x bounding-box diagonal)")
+                   f"(tolerance {w.tol:.3g} file units: {why})")
     n_unref = int(w.dropped_vertices)
     if n_unref:
         out.append(f"{n_unref} file vertices dropped (no face uses them)")
@@ -399,8 +402,10 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
     """Load a mesh file: ``.obj``, ``.stl`` (binary or ASCII), ``.ply``, ``.off``, ``.glb``, ``.gltf``.
 
     The file becomes a surface (:mod:`icr_jax.welding`): corners at one position (exactly
-    equal, or within 1e-8 of the bounding-box diagonal) are one vertex, unreferenced vertices
-    are dropped, degenerate and repeated faces removed.  A clean file keeps every vertex id.
+    equal, or within 1e-8 of the bounding-box diagonal, or within 4 float32 ULPs of the largest
+    |coordinate| where that is larger, so corners that float32 files round differently are
+    welded at any scale) are one vertex, unreferenced vertices are dropped, degenerate and
+    repeated faces removed.  A clean file keeps every vertex id.
     ``obj.file_ids`` / ``obj.file_map`` / ``obj.to_object_ids`` map between the numberings.
 
     Normals (:mod:`icr_jax.normals`), one inward unit normal per welded vertex:

@@ -5,9 +5,14 @@ GLB exports) repeat a position, an STL file repeats every corner, convex-decompo
 carry vertices no face uses.  :func:`weld` turns such a list into the surface:
 
 - file vertices whose coordinates are exactly equal always become one object vertex; so do
-  vertices closer than ``WELD_TOL`` times the diagonal of the mesh's bounding box (the groups
-  are the connected components of the "closer than the tolerance" relation, so they may
-  chain);
+  vertices closer than the tolerance of :func:`weld_tolerance`: ``WELD_TOL`` times the
+  diagonal of the mesh's bounding box, or ``FLOAT32_ULPS`` float32 spacings (ULPs) at the
+  largest |coordinate|, whichever is larger (the groups are the connected components of the
+  "closer than the tolerance" relation, so they may chain).  The float32 floor is there
+  because STL, and most PLY and glTF files, store float32: a corner written twice through
+  different roundings lands 1 ULP or so apart, which on a 10 cm object is 1.7e-8 of the
+  diagonal (above ``WELD_TOL``), and on an object placed far from its file origin many times
+  more; without the floor such a mesh loads as several bodies split along seams;
 - faces that then repeat a vertex, faces of zero area (|cross product| at most
   ``AREA_TOL`` x diagonal^2) and repeated faces (the same three vertices in any order; the
   first is kept) are removed;
@@ -21,15 +26,21 @@ distinct positions, O(V log V).
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["WELD_TOL", "AREA_TOL", "Welded", "weld", "unwelded", "coincident"]
+__all__ = ["WELD_TOL", "FLOAT32_ULPS", "AREA_TOL", "Welded", "weld", "weld_tolerance", "unwelded",
+           "coincident"]
 
 WELD_TOL = 1e-8    # relative to the bounding-box diagonal
+# float32 spacings at the largest |coordinate| that always weld: a corner rounded differently
+# by up to 2 ULPs in each of its 3 coordinates lies within 2 sqrt(3) = 3.5 ULPs; 4 ULPs is still
+# 2.4e-7 to 4.8e-7 of the coordinate magnitude, below any edge that is more than float32 noise
+FLOAT32_ULPS = 4
 AREA_TOL = 1e-14   # |cross| relative to diagonal^2
 
 
@@ -44,6 +55,8 @@ class Welded(NamedTuple):
       file_ids: (S,) int64 the smallest file id behind each object vertex.
       merged: file vertices that joined another one (V - S - dropped).
       dropped_vertices, repeated_vertex_faces, zero_area_faces, duplicate_faces: counts.
+      tol: the welding distance used (file units; :func:`weld_tolerance`), 0.0 for :func:`unwelded`.
+      tol_rule: which bound gave ``tol``: "diagonal", "float32" or "" (:func:`unwelded`).
     """
 
     points: np.ndarray
@@ -56,6 +69,8 @@ class Welded(NamedTuple):
     repeated_vertex_faces: int
     zero_area_faces: int
     duplicate_faces: int
+    tol: float = 0.0
+    tol_rule: str = ""
 
     @property
     def changed(self) -> bool:
@@ -119,18 +134,39 @@ def _first_order(labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray
     return rank[labels], first[order]
 
 
+def weld_tolerance(points: np.ndarray, tol: float = WELD_TOL) -> tuple[float, str, float]:
+    """The welding distance of a vertex list (V, 3): (distance, rule, diagonal), file units.
+
+    distance = max(tol x bounding-box diagonal, FLOAT32_ULPS x the float32 spacing at the
+    largest |coordinate|); rule names the larger ("diagonal" or "float32").  The spacing is
+    2^(e - 24) for a magnitude m = f 2^e, 0.5 <= f < 1 (np.spacing(np.float32(m)) for normal
+    float32 magnitudes, and defined beyond float32's range).
+    """
+    if not len(points):
+        return 0.0, "diagonal", 0.0
+    diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    m = float(np.abs(points).max())
+    ulp = math.ldexp(1.0, math.frexp(m)[1] - 24) if m > 0 else 0.0
+    rel, floor = tol * diag, FLOAT32_ULPS * ulp
+    return (floor, "float32", diag) if floor > rel else (rel, "diagonal", diag)
+
+
 def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded:
-    """Weld a vertex list (V, 3) with faces (F, 3) (ids already checked in 0..V-1) into a surface."""
+    """Weld a vertex list (V, 3) with faces (F, 3) (ids already checked in 0..V-1) into a surface.
+
+    ``tol`` is relative to the bounding-box diagonal; the distance used is
+    :func:`weld_tolerance`'s (never below the float32 floor) and is returned as ``Welded.tol``.
+    """
     V = len(points)
     faces = np.asarray(faces, np.int64)
-    diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if V else 0.0
+    dist, rule, diag = weld_tolerance(points, tol)
     used = np.zeros(V, bool)
     used[faces.ravel()] = True
     # exact groups first (cheap, and they hold seams and soups); the tolerance then joins
     # the distinct positions that are merely close
     used_ids = np.flatnonzero(used)
     ex, rep = _exact_groups(points[used_ids])           # labels follow the groups' first members
-    near = _near_groups(points[used_ids[rep]], tol * diag)
+    near = _near_groups(points[used_ids[rep]], dist)
     if (near == np.arange(len(near))).all():           # nothing merely close: the exact groups stand
         obj_of_used, first_used, n_groups = ex, rep, len(rep)
     else:
@@ -165,7 +201,8 @@ def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded
     file_map = np.where(vmap >= 0, np.where(alive[np.maximum(vmap, 0)], renum[np.maximum(vmap, 0)], -1), -1)
     return Welded(points=P[alive], faces=f, face_index=idx, file_map=file_map, file_ids=file_ids0[alive],
                   merged=int(used.sum()) - n_groups, dropped_vertices=int((file_map < 0).sum()),
-                  repeated_vertex_faces=n_rep, zero_area_faces=int(zero.sum()), duplicate_faces=n_dup)
+                  repeated_vertex_faces=n_rep, zero_area_faces=int(zero.sum()), duplicate_faces=n_dup,
+                  tol=dist, tol_rule=rule)
 
 
 def unwelded(points: np.ndarray, faces: np.ndarray) -> Welded:
