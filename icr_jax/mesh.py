@@ -319,24 +319,6 @@ def _build(points_file, normals, faces, center, name, file_map=None, file_ids=No
     return obj
 
 
-def _weld_report(w: welding.Welded, V: int) -> list:
-    out = []
-    if w.merged:
-        why = (f"{welding.WELD_TOL:g} x bounding-box diagonal" if w.tol_rule == "diagonal" else
-               f"{welding.FLOAT32_ULPS} float32 ULPs at the largest |coordinate|, above "
-               f"{welding.WELD_TOL:g} x bounding-box diagonal")
-        out.append(f"{w.merged} of {V} file vertices welded into others at the same position "
-                   f"(tolerance {w.tol:.3g} file units: {why})")
-    n_unref = int(w.dropped_vertices)
-    if n_unref:
-        out.append(f"{n_unref} file vertices dropped (no face uses them)")
-    for count, what in ((w.repeated_vertex_faces, "that repeat a vertex after welding"),
-                        (w.zero_area_faces, "of zero area"), (w.duplicate_faces, "repeated")):
-        if count:
-            out.append(f"{count} faces {what} removed")
-    return out
-
-
 def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: str) -> GraspObject:
     """Weld, choose normals (the policy), report every change once, build."""
     if policy not in nmod.POLICIES:
@@ -362,7 +344,7 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
         w = welding.weld(points, faces)
         if not len(w.faces):
             raise InvalidMeshError(f"no face is left after removing degenerate and repeated faces{where}")
-        changes = _weld_report(w, V)
+        changes = welding.report(w, V)
     indptr, indices = edge_graph(w.faces, len(w.points))
     nb, body = nmod.bodies(indptr, indices)
     if inward_normals is not None:

@@ -33,8 +33,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["WELD_TOL", "FLOAT32_ULPS", "AREA_TOL", "Welded", "weld", "weld_tolerance", "unwelded",
-           "coincident"]
+__all__ = ["WELD_TOL", "FLOAT32_ULPS", "AREA_TOL", "Welded", "weld", "weld_tolerance", "report",
+           "unwelded", "coincident"]
 
 WELD_TOL = 1e-8    # relative to the bounding-box diagonal
 # float32 spacings at the largest |coordinate| that always weld: a corner rounded differently
@@ -203,6 +203,25 @@ def weld(points: np.ndarray, faces: np.ndarray, tol: float = WELD_TOL) -> Welded
                   merged=int(used.sum()) - n_groups, dropped_vertices=int((file_map < 0).sum()),
                   repeated_vertex_faces=n_rep, zero_area_faces=int(zero.sum()), duplicate_faces=n_dup,
                   tol=dist, tol_rule=rule)
+
+
+def report(w: Welded, V: int) -> list:
+    """What :func:`weld` changed in a list of V file vertices: sentences (empty if nothing)."""
+    out = []
+    if w.merged:
+        why = (f"{WELD_TOL:g} x bounding-box diagonal" if w.tol_rule == "diagonal" else
+               f"{FLOAT32_ULPS} float32 ULPs at the largest |coordinate|, above "
+               f"{WELD_TOL:g} x bounding-box diagonal")
+        out.append(f"{w.merged} of {V} file vertices welded into others at the same position "
+                   f"(tolerance {w.tol:.3g} file units: {why})")
+    n_unref = int(w.dropped_vertices)
+    if n_unref:
+        out.append(f"{n_unref} file vertices dropped (no face uses them)")
+    for count, what in ((w.repeated_vertex_faces, "that repeat a vertex after welding"),
+                        (w.zero_area_faces, "of zero area"), (w.duplicate_faces, "repeated")):
+        if count:
+            out.append(f"{count} faces {what} removed")
+    return out
 
 
 def unwelded(points: np.ndarray, faces: np.ndarray) -> Welded:
