@@ -53,9 +53,13 @@ class GraspObject:
       file_ids: (S,) int64 the smallest file vertex id behind every object vertex.
       body: (S,) int64 body (connected component of the graph) of every vertex.
       info: what loading did (JSON-ready): the normals policy and source, every change made,
-        the welding counts, the number of bodies, the centre used.
+        the welding counts, the number of bodies, ``internal_bodies`` (sorted labels of the
+        bodies enclosed by another, see :func:`icr_jax.normals.internal_bodies`), the centre used.
       nbr_table: (S, Dmax) int32 neighbour lists padded with the sentinel id S (Dmax >= 1), built
         from ``indptr``/``indices`` when the object is made (not an argument; ``replace`` rebuilds it).
+
+    ``graspable`` ((S,) bool property): False on internal bodies' vertices, which ``random_grasps``
+    never draws; derived from ``body`` and ``info["internal_bodies"]``, so refined objects keep it.
     """
 
     points: np.ndarray
@@ -87,6 +91,12 @@ class GraspObject:
     def num_bodies(self) -> int:
         """Connected components of the vertex graph (a region never leaves its seed's body)."""
         return int(self.body.max()) + 1 if self.body.size else 0
+
+    @property
+    def graspable(self) -> np.ndarray:
+        """(S,) bool: False on the vertices of the bodies in ``info["internal_bodies"]``."""
+        inner = self.info.get("internal_bodies") or []
+        return ~np.isin(self.body, np.asarray(inner, np.int64))
 
     @property
     def welded(self) -> bool:
@@ -311,6 +321,12 @@ def _build(points_file, normals, faces, center, name, file_map=None, file_ids=No
         nb, body = nmod.bodies(indptr, indices)
     info["num_bodies"] = nb
     info["center"] = kind
+    if "internal_bodies" not in info:     # from_arrays; the loaders and refine hand it on
+        inner = nmod.internal_bodies(points, faces, body, nb)
+        info["internal_bodies"] = inner.tolist()
+        if len(inner):
+            info.setdefault("changes", []).append(nmod.internal_note(body, inner))
+            note = "; ".join([note, info["changes"][-1]] if note else info["changes"][-1:])
     obj = GraspObject(points=points, normals=normals, faces=faces, indptr=indptr, indices=indices,
                       lam=lam, origin=origin, origin_kind=kind, name=name, file_map=file_map,
                       file_ids=file_ids, body=body, info=info)
@@ -347,6 +363,9 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
         changes = welding.report(w, V)
     indptr, indices = edge_graph(w.faces, len(w.points))
     nb, body = nmod.bodies(indptr, indices)
+    inner = nmod.internal_bodies(w.points, w.faces, body, nb)
+    # "file" orients nothing by itself, so the internal bodies only stop being graspable there
+    keep = inner if policy != "file" and inward_normals is None else ()
     if inward_normals is not None:
         n = _as_array(inward_normals, "normals", "f", name)
         if n.ndim == 2 and n.shape == (V, 3) and w.changed:
@@ -354,7 +373,7 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
         source = "given"
     else:
         ch = nmod.choose_normals(policy, w.points, w.faces, body, nb, raw.normals,
-                                 None if raw.corner_normals is None else raw.corner_normals[w.face_index])
+                                 None if raw.corner_normals is None else raw.corner_normals[w.face_index], keep)
         if ch.normals is None:   # "file" and the file's normals do not give one per vertex
             if ch.source == "some face corners carry no normal":
                 raise InvalidMeshError(f"{name}: some faces carry no normal index (use 'f v//vn' throughout)")
@@ -366,10 +385,13 @@ def _from_raw(raw: formats.RawMesh, center, inward_normals, policy: str, name: s
         if bad.any():
             raise InvalidMeshError(f"vertex {int(w.file_ids[np.argmax(bad)])} has no geometric normal (the normals "
                                    f"of its faces cancel){where}")
+    note = nmod.internal_note(body, inner, oriented=bool(len(keep)))
+    if note:
+        changes.append(note)
     info = {"normals": policy, "normals_source": source, "changes": changes, "num_file_vertices": V,
             "welded_vertices": w.merged, "dropped_vertices": w.dropped_vertices,
             "removed_faces": w.repeated_vertex_faces + w.zero_area_faces + w.duplicate_faces,
-            "numbering": "object" if w.changed else "file"}
+            "numbering": "object" if w.changed else "file", "internal_bodies": inner.tolist()}
     if changes:
         warnings.warn(f"{name or 'mesh'}: " + "; ".join(changes), MeshWarning, stacklevel=3)
     fmap = w.file_map if w.changed else None
@@ -404,8 +426,16 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
       without normals gets the geometric ones).
     - ``"geometry"``: always the angle-weighted inward normals.
 
+    Internal bodies (enclosed by another body: debris or a cavity inside a scanned shell;
+    :func:`icr_jax.normals.internal_bodies`) are listed in ``obj.info["internal_bodies"]``
+    (body labels, always present); ``obj.graspable`` is False on them, so ``random_grasps``
+    never puts a finger there.  ``"auto"`` and ``"geometry"`` do not orient them by their own
+    volume: file normals are used as given, geometric ones follow the winding as written
+    (taken as outward).  ``"file"`` reports them and changes nothing else.
+
     Every change (welded, dropped, renormalised, flipped, recomputed, centre fallback) is
-    reported once with a :class:`MeshWarning` and listed in ``obj.info["changes"]``.
+    reported once with a :class:`MeshWarning` and listed in ``obj.info["changes"]``, as are
+    internal bodies.
 
     Args:
       path: the mesh file.
@@ -464,6 +494,7 @@ def from_arrays(points: np.ndarray, inward_normals: np.ndarray, faces: np.ndarra
     """Build an object from arrays: points (S, 3), inward unit normals (S, 3), faces (F, 3).
 
     The strict path: nothing is welded, dropped or renormalised; ids are kept as given.
-    ``center`` defaults to ``None`` (the arrays' own origin).
+    ``center`` defaults to ``None`` (the arrays' own origin).  Internal bodies are reported
+    (a MeshWarning, ``info["internal_bodies"]``, ``graspable``) as by :func:`load_object`.
     """
     return _build(points, inward_normals, faces, center, name)

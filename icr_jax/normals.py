@@ -15,7 +15,12 @@ Orientation, per body (a connected component of the welded surface):
   faces outwards, -1/2 where it faces inwards, near 0 for a surface that encloses nothing.  The area-weighted mean decides when
   its magnitude exceeds ``OPEN_MIN`` (0.05); otherwise the body's orientation cannot be told
   and the winding is taken as outward (the convention of OBJ, STL, PLY and glTF writers) for
-  geometric normals, while file normals are kept as the file gives them; either is reported.
+  geometric normals, while file normals are kept as the file gives them; either is reported;
+- an *internal* body, one enclosed by another body (:func:`internal_bodies`: its sample
+  vertices lie where the other body's winding number has magnitude above 1/2: debris or a
+  cavity inside a scanned shell), is not oriented at all: its winding as written is taken as
+  outward for geometric normals and its file normals are used as given, never flipped.  No
+  finger can reach it; the loader reports it and ``GraspObject.graspable`` is False on it.
 """
 from __future__ import annotations
 
@@ -28,12 +33,19 @@ from scipy.sparse.csgraph import connected_components
 from .graph import edge_graph
 
 __all__ = ["POLICIES", "angle_weighted_normals", "bodies", "orientation", "Orientation", "surface_centroid",
-           "inward_geometry", "face_areas", "choose_normals", "Chosen",
+           "inward_geometry", "internal_bodies", "internal_note", "face_areas", "choose_normals", "Chosen",
            "all_closed", "centre_of_mass"]
 
 POLICIES = ("auto", "file", "geometry")
 OPEN_MIN = 0.05
 _SAMPLES = 64
+INSIDE_MIN = 0.5          # |winding number| of a body above which a point is enclosed by it
+_BODY_SAMPLES = 8         # vertices of a body tested for being enclosed
+_INSIDE_BUDGET = 5e7      # winding terms the enclosure test spends before it takes fewer samples
+_CHUNK = 1 << 18          # points x triangles per solid-angle block (about 40 MB of temporaries)
+_CLUSTER = 64             # triangles per far-field cluster of the fast winding number
+_FAR = 4.0                # a cluster farther than this many of its radii counts as its dipole
+_EXACT_MAX = 2048         # up to this many triangles every solid angle is evaluated
 
 
 def face_areas(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -88,11 +100,10 @@ def _closed(faces: np.ndarray) -> bool:
     return bool(np.array_equal(ds, np.sort(r)))
 
 
-def _solid_angle_sum(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """(K, F) solid angles of triangles tri (F, 3, 3) seen from points q (K, 3) (Van Oosterom-Strackee)."""
-    ax, ay, az = (tri[None, :, 0, i] - q[:, i, None] for i in range(3))
-    bx, by, bz = (tri[None, :, 1, i] - q[:, i, None] for i in range(3))
-    cx, cy, cz = (tri[None, :, 2, i] - q[:, i, None] for i in range(3))
+def _omega(a, b, c) -> np.ndarray:
+    """Solid angles of triangles (a, b, c) (Van Oosterom-Strackee): each corner a tuple of its 3
+    coordinate arrays relative to the viewpoint, any common broadcast shape."""
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = a, b, c
     la = np.sqrt(ax * ax + ay * ay + az * az)
     lb = np.sqrt(bx * bx + by * by + bz * bz)
     lc = np.sqrt(cx * cx + cy * cy + cz * cz)
@@ -102,13 +113,161 @@ def _solid_angle_sum(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(det, den)
 
 
+def _solid_angle_sum(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(K, F) solid angles of triangles tri (F, 3, 3) seen from points q (K, 3)."""
+    return _omega(*[[tri[None, :, k, i] - q[:, i, None] for i in range(3)] for k in range(3)])
+
+
+def _clusters(tri: np.ndarray):
+    """The triangles tri (F, 3, 3) in clusters of ``_CLUSTER``, consecutive along a Morton curve
+    of their centroids: (corners (C, _CLUSTER, 3, 3), the last padded with one point, which has
+    no area and subtends no solid angle; area vectors (C, 3); area-weighted centres (C, 3);
+    radii (C,): the largest distance of a corner from the centre)."""
+    cen = tri.mean(axis=1)
+    g = ((cen - cen.min(0)) / (float(np.ptp(cen, axis=0).max()) or 1.0) * 1023).astype(np.uint64)
+    code = np.zeros(len(tri), np.uint64)
+    for bit in range(10):
+        for ax in range(3):
+            code |= ((g[:, ax] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + ax)
+    order = np.argsort(code, kind="stable")
+    C = -(-len(tri) // _CLUSTER)
+    T = np.empty((C * _CLUSTER, 3, 3))
+    T[:len(tri)] = tri[order]
+    T[len(tri):] = tri[order[-1], 0]
+    T = T.reshape(C, _CLUSTER, 3, 3)
+    av = 0.5 * np.cross(T[:, :, 1] - T[:, :, 0], T[:, :, 2] - T[:, :, 0])
+    a = np.linalg.norm(av, axis=2)
+    tot = a.sum(axis=1, keepdims=True)
+    ctr = np.where(tot > 0, (T.mean(axis=2) * a[..., None]).sum(axis=1) / np.where(tot > 0, tot, 1.0),
+                   T.mean(axis=(1, 2)))
+    rad = np.linalg.norm(T - ctr[:, None, None], axis=3).max(axis=(1, 2))
+    return T, av.sum(axis=1), ctr, rad
+
+
+def _winding_at(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(K,) generalized winding number of the triangles tri (F, 3, 3) at points q (K, 3).
+
+    A cluster of triangles (:func:`_clusters`) farther from a point than ``_FAR`` times its
+    radius counts as its dipole term A . (centre - q) / |centre - q|^3 (Barill et al.'s fast
+    winding numbers, one level), the others triangle by triangle; so a point costs about
+    F / _CLUSTER terms, not F (up to ``_EXACT_MAX`` triangles, all are exact).  The error is
+    below 1e-2 (at most 3.2e-3 measured at points near and far from a sphere and the cup's
+    thin walls), well inside the 1/2 margin the enclosure test leaves.  Blocks of at most
+    ``_CHUNK`` terms bound the memory.
+    """
+    w = np.zeros(len(q))
+    if len(tri) <= _EXACT_MAX:
+        step = max(1, _CHUNK // len(tri))
+        for i in range(0, len(q), step):
+            w[i:i + step] = _solid_angle_sum(q[i:i + step], tri).sum(axis=1)
+        return w / (4 * np.pi)
+    T, A, ctr, rad = _clusters(tri)
+    step = max(1, _CHUNK // len(T))
+    for i in range(0, len(q), step):
+        d = ctr[None] - q[i:i + step, None]                       # (k, C, 3)
+        r = np.linalg.norm(d, axis=2)
+        far = r > _FAR * rad
+        inv3 = np.where(far, 1.0 / np.where(far, r, 1.0) ** 3, 0.0)
+        w[i:i + step] = (np.einsum("kcj,cj->kc", d, A) * inv3).sum(axis=1)
+        qi, ci = np.nonzero(~far)
+        qi += i
+        for j in range(0, len(qi), max(1, _CHUNK // _CLUSTER)):
+            a, c = qi[j:j + _CHUNK // _CLUSTER], T[ci[j:j + _CHUNK // _CLUSTER]]
+            om = _omega(*[[c[:, :, k, x] - q[a, x, None] for x in range(3)] for k in range(3)]).sum(axis=1)
+            np.add.at(w, a, om)
+    return w / (4 * np.pi)
+
+
+def _enclosure_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (b, c), b != c, whose bounding boxes nest: b's (lo, hi (B, 3)) inside c's.  A body
+    enclosed by another lies in its box; blocks of rows keep the B x B test's memory bounded."""
+    B = len(lo)
+    bs, cs = [], []
+    step = max(1, _CHUNK // max(B, 1))
+    for i in range(0, B, step):
+        inside = ((lo[i:i + step, None] >= lo[None]) & (hi[i:i + step, None] <= hi[None])).all(axis=2)
+        inside[np.arange(inside.shape[0]), np.arange(i, i + inside.shape[0])] = False
+        b, c = np.nonzero(inside)
+        bs.append(b + i)
+        cs.append(c)
+    return np.concatenate(bs), np.concatenate(cs)
+
+
+def internal_bodies(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbodies: int) -> np.ndarray:
+    """Sorted labels (B,) int64 of the bodies enclosed by another body (empty for one body).
+
+    Body b is internal when all of its sample vertices (up to ``_BODY_SAMPLES``, spread over
+    its vertex list) lie where one other body c's generalized winding number has magnitude
+    above ``INSIDE_MIN`` (c wound either way, closed or open), and b does not enclose c in
+    turn (a shell written twice lies on itself: neither copy is internal).  Requiring every
+    sample keeps a body that pokes out through another (interpenetrating CAD parts) graspable.
+
+    Cost: only pairs whose bounding boxes nest are evaluated, each sample point against c's
+    F_c faces by :func:`_winding_at` (about 4 F_c / ``_CLUSTER`` terms for big bodies), and
+    fewer samples are taken (at least one per body) while the total exceeds
+    ``_INSIDE_BUDGET`` terms: 2000 small bodies inside a 1.5M-face shell take seconds.
+
+    Args:
+      points: (S, 3) vertices; faces: (F, 3) triangles (planar rings, (S, 2) edges, have none);
+      body: (S,) body labels 0..nbodies-1.
+    """
+    if nbodies < 2 or faces.shape[1] != 3:
+        return np.zeros(0, np.int64)
+    c0 = points.mean(axis=0)
+    p = (points - c0) / (float(np.abs(points - c0).max()) or 1.0)
+    vorder = np.argsort(body, kind="stable")
+    vcuts = np.searchsorted(body[vorder], np.arange(nbodies + 1))
+    lo = np.minimum.reduceat(p[vorder], vcuts[:-1])
+    hi = np.maximum.reduceat(p[vorder], vcuts[:-1])
+    fb = body[faces[:, 0]]
+    forder = np.argsort(fb, kind="stable")
+    fcuts = np.searchsorted(fb[forder], np.arange(nbodies + 1))
+    bs, cs = _enclosure_pairs(lo, hi)
+    if not len(bs):
+        return np.zeros(0, np.int64)
+    nv, nf = np.diff(vcuts), np.diff(fcuts)
+    per = np.where(nf > _EXACT_MAX, 4.0 * nf / _CLUSTER, nf)          # terms per point (_winding_at)
+    k = _BODY_SAMPLES
+    while k > 1 and float(np.minimum(nv[bs], k) @ per[cs]) > _INSIDE_BUDGET:
+        k //= 2
+    found = set()                             # (b, c): b inside c
+    order = np.argsort(cs, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(cs[order]) != 0])
+    for cand, c in zip(np.split(bs[order], starts[1:]), cs[order][starts]):
+        picks = [vorder[vcuts[b] + np.unique(np.linspace(0, nv[b] - 1, min(k, nv[b])).round().astype(np.int64))]
+                 for b in cand]
+        w = _winding_at(p[np.concatenate(picks)], p[faces[forder[fcuts[c]:fcuts[c + 1]]]])
+        ok = np.logical_and.reduceat(np.abs(w) > INSIDE_MIN, np.cumsum([0] + [len(x) for x in picks[:-1]]))
+        found.update((int(b), int(c)) for b in cand[ok])
+    return np.array(sorted({b for b, c in found if (c, b) not in found}), np.int64)
+
+
+def internal_note(body: np.ndarray, inner: np.ndarray, oriented: bool = False) -> str:
+    """The report of the internal bodies ``inner`` (labels; "" if none); ``oriented``: say that
+    their orientation was left as the file has it."""
+    if not len(inner):
+        return ""
+    inner = np.asarray(inner, np.int64)
+    one = len(inner) == 1
+    labels = ", ".join(map(str, inner[:8].tolist())) + (", ..." if len(inner) > 8 else "")
+    return (f"{'1 internal body' if one else f'{len(inner)} internal bodies'} ({'body' if one else 'bodies'} "
+            f"{labels}: {int(np.isin(body, inner).sum())} vertices), enclosed by another body: not graspable "
+            f"(obj.graspable is False there)" + (f"; {'its' if one else 'their'} orientation left as the file "
+                                                  f"has it" if oriented else ""))
+
+
 class Orientation(NamedTuple):
-    """How one body's faces are wound: outward (+1), inward (-1); how that was decided."""
+    """How one body's faces are wound: outward (+1), inward (-1); how that was decided.
+
+    An internal body (:func:`internal_bodies`) is not oriented: sign +1 (the winding as
+    written), ``decided`` False, ``measure`` nan, ``internal`` True.
+    """
 
     sign: int
     closed: bool
     decided: bool
     measure: float   # signed volume (closed) or mean winding number (open)
+    internal: bool = False
 
 
 def _winding(p: np.ndarray, faces: np.ndarray, sample: np.ndarray, others: np.ndarray, own: np.ndarray) -> float:
@@ -156,12 +315,13 @@ def orientation(points: np.ndarray, faces: np.ndarray, context: Optional[np.ndar
     return Orientation(1, False, False, m)
 
 
-def inward_geometry(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbodies: int):
+def inward_geometry(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbodies: int, internal=()):
     """Inward angle-weighted normals (S, 3) and the Orientation of every body.
 
     Closed bodies are oriented first (signed volume); open ones then by the winding number of
     the whole mesh, closed bodies turned outwards in it (at least 4 samples, at most 5e6 face
-    evaluations beyond that, so a 2M-face open mesh takes seconds).
+    evaluations beyond that, so a 2M-face open mesh takes seconds).  The bodies listed in
+    ``internal`` are not oriented: their winding as written is taken as outward.
     """
     n = angle_weighted_normals(points, faces)
     fb = body[faces[:, 0]]
@@ -169,7 +329,11 @@ def inward_geometry(points: np.ndarray, faces: np.ndarray, body: np.ndarray, nbo
     cuts = np.searchsorted(fb[order], np.arange(nbodies + 1))
     per = [order[cuts[b]:cuts[b + 1]] for b in range(nbodies)]
     orients = [None] * nbodies
+    for b in internal:
+        orients[b] = Orientation(1, _closed(faces[per[b]]), False, float("nan"), True)
     for b in range(nbodies):
+        if orients[b] is not None:
+            continue
         if _closed(faces[per[b]]):
             orients[b] = orientation(points, faces[per[b]])
     if any(o is None for o in orients):
@@ -244,13 +408,15 @@ def _vertex_file_normals(vn, corner, vid, S, exact):
     return ref, "", -1
 
 
-def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None, corner=None):
+def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None, corner=None, internal=()):
     """The ``normals=`` policy on a welded surface (see load_object).
 
     Args:
       points: (S, 3) welded positions; faces: (F, 3) welded faces; body: (S,) body labels.
       file_normals: (K, 3) the file's normal vectors or None; corner: (F, 3) index into them per
         face corner (-1: none).
+      internal: labels of the bodies left as the file has them (:func:`internal_bodies`): file
+        normals never flipped, geometric ones follow the winding as written.
     Returns:
       Chosen.  For ``policy="file"`` a conflict raises nothing here: ``normals`` is then None
       and ``source`` names the problem for the caller's InvalidMeshError.
@@ -261,9 +427,9 @@ def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None,
     if policy == "file" and has:
         ref, why, v = _vertex_file_normals(file_normals, corner, vid, S, exact=True)
         return Chosen(None if why else ref, why or "file", [] if not why else [v], [])
-    geo, orients = inward_geometry(points, faces, body, nbodies)
+    geo, orients = inward_geometry(points, faces, body, nbodies, internal)
     undecided = [f"body {b}: orientation undetermined (open, encloses nothing: mean winding number "
-                 f"{o.measure:+.3f}); " for b, o in enumerate(orients) if not o.decided]
+                 f"{o.measure:+.3f}); " for b, o in enumerate(orients) if not (o.decided or o.internal)]
     changes = [c + "its faces' winding taken as outward" for c in undecided]
     if policy == "geometry" or not has:
         if policy != "geometry":
@@ -290,7 +456,7 @@ def choose_normals(policy: str, points, faces, body, nbodies, file_normals=None,
         changes.append(f"{int(fix.sum())} file normals renormalised (lengths within {AUTO_TOL:g} of 1)")
     dots = np.bincount(body, weights=np.einsum("ij,ij->i", n, geo), minlength=nbodies)
     decided = np.array([o.decided for o in orients], bool)
-    flip = (dots < 0) & decided       # where the geometry cannot tell, the file's direction stands
+    flip = (dots < 0) & decided       # undetermined or internal bodies: the file's direction stands
     if flip.any():
         n[flip[body]] *= -1.0
         changes.append(f"file normals pointed outwards on {int(flip.sum())} of {nbodies} bodies "

@@ -3,6 +3,9 @@
 * Welding covers float32: a binary STL whose shared corners were written through different
   float32 roundings (1 ULP apart) loads as one body at any unit and placement, while vertices
   genuinely apart (1e-5 x diagonal) stay apart.
+* Internal bodies: small closed bodies inside a shell (wound either way) are found by the
+  winding number, reported once, not graspable and left oriented as written; bodies outside the shell, or poking out
+  through it, are not internal.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-from icr_jax import welding
+from icr_jax import normals as nmod, welding
 from icr_jax.mesh import MeshWarning
 
 STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attr", "<u2")])
@@ -97,3 +100,125 @@ def test_weld_tolerance_floor():
     tol, rule, _ = welding.weld_tolerance(P - [0.4, 0.0, 0.0], 1e-6)
     assert rule == "diagonal" and tol == pytest.approx(1e-6 * np.sqrt(0.02))
     assert welding.unwelded(P, np.array([[0, 1, 2]])).tol == 0.0
+
+
+# ----------------------------------------------------------------------------- internal bodies
+
+def nested_scene():
+    """Bodies, labelled in vertex order: 0 the shell (unit icosphere); 1 a small sphere inside
+    wound inwards (negative volume); 2 one inside wound outwards; 3 a sphere outside; 4 a box
+    whose bounding box lies in the shell's but whose far corner pokes out through it.
+    Returns (P (V, 3), F (F, 3), body (V,), centres (5, 3))."""
+    shell = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    small = trimesh.creation.icosphere(subdivisions=1, radius=0.15)
+    box = trimesh.creation.box(bounds=[[0.3, 0.3, 0.3], [0.9, 0.9, 0.9]])
+    centres = np.array([[0, 0, 0], [-0.4, 0, 0], [0, -0.4, 0.1], [3.0, 0, 0], [0.6, 0.6, 0.6]])
+    parts = [(shell.vertices, shell.faces), (small.vertices + centres[1], small.faces[:, ::-1]),
+             (small.vertices + centres[2], small.faces), (small.vertices + centres[3], small.faces),
+             (box.vertices, box.faces)]
+    P, F, body, off = [], [], [], 0
+    for b, (v, f) in enumerate(parts):
+        P.append(np.asarray(v, np.float64))
+        F.append(np.asarray(f, np.int64) + off)
+        body.append(np.full(len(v), b))
+        off += len(v)
+    return np.vstack(P), np.vstack(F), np.concatenate(body), centres
+
+
+def write_obj(path, P, F, vn=None):
+    lines = ["v %.17g %.17g %.17g" % tuple(p) for p in P]
+    if vn is None:
+        lines += ["f %d %d %d" % tuple(f + 1) for f in F]
+    else:
+        lines += ["vn %.17g %.17g %.17g" % tuple(n) for n in vn]
+        lines += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in f) for f in F]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def load_one_warning(path, **kw):
+    """Load, and the text of the single MeshWarning that mentions internal bodies."""
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        obj = icr.load_object(path, center=None, **kw)
+    texts = [str(w.message) for w in rec if issubclass(w.category, MeshWarning) and "internal bod" in str(w.message)]
+    assert len(texts) == 1, [str(w.message) for w in rec]
+    return obj, texts[0]
+
+
+def as_written(P, F):
+    """Inward normals taking each face's winding as outward (no orientation at all)."""
+    return -nmod.angle_weighted_normals(P, F)
+
+
+@pytest.mark.parametrize("policy", ["auto", "geometry"])
+def test_internal_bodies_geometric_normals(tmp_path, policy):
+    P, F, body, centres = nested_scene()
+    obj, text = load_one_warning(write_obj(tmp_path / "nested.obj", P, F), normals=policy)
+    assert obj.num_bodies == 5 and np.array_equal(obj.body, body)
+    assert obj.info["internal_bodies"] == [1, 2]
+    nv = int(np.isin(body, [1, 2]).sum())
+    assert f"2 internal bodies (bodies 1, 2: {nv} vertices)" in text and "orientation left" in text
+    assert any("internal bodies" in c for c in obj.info["changes"])
+    np.testing.assert_array_equal(obj.graspable, ~np.isin(body, [1, 2]))
+    # the internal bodies keep their winding as written: body 1 (wound inwards) gets normals
+    # pointing away from its centre, where orienting it by its own volume would turn them in
+    inner = np.isin(body, [1, 2])
+    np.testing.assert_allclose(obj.normals[inner], as_written(P, F)[inner], atol=1e-12)
+    away = np.einsum("ij,ij->i", obj.normals, P - centres[body])
+    assert (away[body == 1] > 0).all() and (away[body == 2] < 0).all()
+    # the other bodies are oriented as before: inwards
+    for b in (0, 3, 4):
+        assert (away[body == b] < 0).mean() > 0.95, b
+
+
+def test_internal_bodies_file_normals_kept(tmp_path):
+    """File normals pointing outwards everywhere: "auto" turns the reachable bodies in and
+    leaves the internal ones exactly as given; "file" changes no normal but still reports."""
+    P, F, body, centres = nested_scene()
+    out = -as_written(P, F)                    # outward for bodies wound outwards, inward for body 1
+    p = write_obj(tmp_path / "nested_vn.obj", P, F, out)
+    obj, text = load_one_warning(p)
+    assert obj.info["normals_source"] == "file" and obj.info["internal_bodies"] == [1, 2]
+    inner = np.isin(body, [1, 2])
+    np.testing.assert_array_equal(obj.normals[inner], out[inner])
+    np.testing.assert_array_equal(obj.normals[~inner], -out[~inner])
+    strict, text = load_one_warning(p, normals="file")
+    np.testing.assert_array_equal(strict.normals, out)
+    assert strict.info["internal_bodies"] == [1, 2] and "orientation" not in text
+    np.testing.assert_array_equal(strict.graspable, ~inner)
+
+
+def test_one_body_and_side_by_side_bodies_are_not_internal(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cup = icr.load_object(icr.data.path(), center=None)
+    assert cup.info["internal_bodies"] == [] and cup.graspable.all()
+    P, F = cup.file_points(), cup.faces
+    two = write_obj(tmp_path / "two.obj", np.vstack([P, P + [0.3, 0, 0]]), np.vstack([F, F + len(P)]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        obj = icr.load_object(two, center=None)
+    assert obj.num_bodies == 2 and obj.info["internal_bodies"] == [] and obj.graspable.all()
+
+
+def test_from_arrays_reports_internal_bodies():
+    P, F, body, _ = nested_scene()
+    with pytest.warns(MeshWarning, match="2 internal bodies"):
+        obj = icr.from_arrays(P, as_written(P, F), F)
+    assert obj.info["internal_bodies"] == [1, 2]
+    np.testing.assert_array_equal(obj.graspable, ~np.isin(body, [1, 2]))
+
+
+def test_fast_winding_number_matches_the_exact_sum():
+    """The clustered (far-field dipole) winding number against every solid angle summed."""
+    m = trimesh.creation.icosphere(subdivisions=4)                # 5120 faces: the clustered path
+    tri = np.asarray(m.vertices)[m.faces]
+    assert len(tri) > nmod._EXACT_MAX
+    rng = np.random.default_rng(0)
+    q = np.vstack([rng.uniform(-1.5, 1.5, (200, 3)), m.vertices[:50] * (1 + rng.normal(0, 1e-3, (50, 1)))])
+    exact = nmod._solid_angle_sum(q, tri).sum(axis=1) / (4 * np.pi)
+    np.testing.assert_allclose(nmod._winding_at(q, tri), exact, atol=1e-2)
+    inside = np.linalg.norm(q, axis=1) < 0.99
+    outside = np.linalg.norm(q, axis=1) > 1.01
+    assert np.allclose(exact[inside], 1.0, atol=1e-9) and np.allclose(exact[outside], 0.0, atol=1e-9)
