@@ -47,6 +47,11 @@ def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max
     if not isinstance(seed, np.random.SeedSequence):
         check_int("seed", seed, 0, hint=" or a numpy.random.SeedSequence")
     check_int("n_fingers", n_fingers, 1, obj.num_points, InvalidGraspError)
+    n_ok = int(obj.graspable.sum())
+    if n_ok < n_fingers:
+        raise InvalidGraspError(f"n_fingers={n_fingers} needs as many graspable vertices, but only {n_ok} of "
+                                f"{obj.num_points} vertices are graspable (the others lie on internal bodies, "
+                                f"enclosed by another body: obj.info['internal_bodies'])")
     check_int("count", count, 0, error=InvalidGraspError)
     if hull_memory is not None:
         check_int("hull_memory", hull_memory, 0, hint=" (bytes) or None")
@@ -72,6 +77,8 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
                   screen: bool = True, pool: Optional[Executor] = None, wrenches: Optional[np.ndarray] = None):
     """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
 
+    Only graspable vertices are drawn (``obj.graspable``: not on internal bodies); when every
+    vertex is graspable the draws are those of ``rng.choice(S, n_fingers, replace=False)``.
     Deterministic for a seed (numpy's PCG64 from ``numpy.random.default_rng(seed)``).  A candidate
     is kept when its GWS insphere radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS
     is contained).  The kept grasps are the first such candidates in draw order.
@@ -96,6 +103,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
       (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:
       ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
+      InvalidGraspError: fewer graspable vertices than ``n_fingers``.
     """
     contact = default_contact() if contact is None else contact
     _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max_tries, min_radius)
@@ -121,15 +129,21 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     else:
         ctx = nullcontext(pool)
     with ctx as ex:
-        out, hulls = _draw(obj.num_points, W64, rng, n_fingers, count, max_tries, min_radius,
+        out, hulls = _draw(np.flatnonzero(obj.graspable), W64, rng, n_fingers, count, max_tries, min_radius,
                            screen and min_radius >= 0, hull, ex, threads, budget)
     grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
     return (grasps, hulls) if return_hulls else grasps
 
 
-def _draw(S, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex, threads, budget):
-    """The drawing loop of random_grasps: (kept candidates, their hulls or None past ``budget``)."""
+def _draw(ids, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex, threads, budget):
+    """The drawing loop of random_grasps: (kept candidates, their hulls or None past ``budget``).
+
+    Candidates are drawn from the vertex ids ``ids`` (sorted), as positions into it: with every
+    vertex graspable (ids = 0..S-1) they are the ids ``rng.choice(S, ...)`` gives.
+    """
     K = W64.shape[2]
+    S = len(ids)
+    remap = S < W64.shape[0]
     out, hulls, tries = [], [], 0
     kept = hulled = 0
     run = ex.map if ex is not None else (lambda f, xs, chunksize=1: map(f, xs))
@@ -140,6 +154,8 @@ def _draw(S, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex
                            f"in {tries} random tries (min_radius {min_radius}); the contact model may be too "
                            f"weak for this object (try more fingers or more friction)")
         cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
+        if remap:
+            cands = ids[cands]
         tries += n_draw
         todo = np.ones(n_draw, bool)
         if screen:

@@ -4,7 +4,8 @@
   float32 roundings (1 ULP apart) loads as one body at any unit and placement, while vertices
   genuinely apart (1e-5 x diagonal) stay apart.
 * Internal bodies: small closed bodies inside a shell (wound either way) are found by the
-  winding number, reported once, not graspable and left oriented as written; bodies outside the shell, or poking out
+  winding number, reported once, not graspable (``random_grasps`` never draws them, also
+  after refinement) and left oriented as written; bodies outside the shell, or poking out
   through it, are not internal.
 """
 from __future__ import annotations
@@ -187,6 +188,38 @@ def test_internal_bodies_file_normals_kept(tmp_path):
     np.testing.assert_array_equal(strict.normals, out)
     assert strict.info["internal_bodies"] == [1, 2] and "orientation" not in text
     np.testing.assert_array_equal(strict.graspable, ~inner)
+
+
+def test_random_grasps_avoid_internal_bodies(tmp_path):
+    P, F, body, _ = nested_scene()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        obj = icr.load_object(write_obj(tmp_path / "nested.obj", P, F), center=None)
+    contact = icr.Frictional(mu=0.5, edges=8)
+    g = icr.random_grasps(obj, contact, n_fingers=4, count=150, seed=3)
+    assert g.shape == (150, 4) and obj.graspable[g].all()
+    np.testing.assert_array_equal(g, icr.random_grasps(obj, contact, n_fingers=4, count=150, seed=3))
+    # 30% of the vertices are internal: uniform draws over all of them would hit some
+    assert (~obj.graspable).mean() > 0.25
+    # refinement keeps the labels and the info, hence graspable
+    r = icr.refine(obj, 0.1)
+    assert r.num_points > obj.num_points and r.info["internal_bodies"] == [1, 2]
+    np.testing.assert_array_equal(r.graspable[:obj.num_points], obj.graspable)
+    assert not r.graspable[obj.num_points:][np.isin(r.body[obj.num_points:], [1, 2])].any()
+    assert r.graspable[icr.random_grasps(r, contact, n_fingers=4, count=50, seed=1)].all()
+
+
+def test_too_few_graspable_vertices(tmp_path):
+    shell = trimesh.creation.icosphere(subdivisions=0, radius=1.0)          # 12 vertices
+    small = trimesh.creation.icosphere(subdivisions=1, radius=0.2)          # 42 vertices
+    P = np.vstack([shell.vertices, small.vertices])
+    F = np.vstack([shell.faces, small.faces + len(shell.vertices)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        obj = icr.load_object(write_obj(tmp_path / "few.obj", P, F), center=None)
+    assert obj.info["internal_bodies"] == [1] and obj.graspable.sum() == 12
+    with pytest.raises(icr.InvalidGraspError, match="only 12 of 54 vertices are graspable"):
+        icr.random_grasps(obj, n_fingers=13, seed=0)
 
 
 def test_one_body_and_side_by_side_bodies_are_not_internal(tmp_path):
