@@ -41,8 +41,7 @@ def grasp_candidates(obj) -> np.ndarray:
     """(K,) sorted vertex ids where samplers put fingers: ``obj.sites`` (every vertex if None),
     less the vertices of internal bodies (``obj.graspable``)."""
     ids = np.arange(obj.num_points, dtype=np.int64) if obj.sites is None else np.asarray(obj.sites, np.int64)
-    graspable = getattr(obj, "graspable", None)
-    return ids if graspable is None else ids[np.asarray(graspable, bool)[ids]]
+    return ids[obj.graspable[ids]]
 
 
 def _scores(batch) -> np.ndarray:

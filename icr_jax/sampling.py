@@ -47,6 +47,11 @@ def _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max
     if not isinstance(seed, np.random.SeedSequence):
         check_int("seed", seed, 0, hint=" or a numpy.random.SeedSequence")
     check_int("n_fingers", n_fingers, 1, obj.num_points, InvalidGraspError)
+    n_ok = int(obj.graspable.sum())
+    if n_ok < n_fingers:
+        raise InvalidGraspError(f"n_fingers={n_fingers} needs as many graspable vertices, but only {n_ok} of "
+                                f"{obj.num_points} vertices are graspable (the others lie on internal bodies, "
+                                f"enclosed by another body: obj.info['internal_bodies'])")
     check_int("count", count, 0, error=InvalidGraspError)
     if hull_memory is not None:
         check_int("hull_memory", hull_memory, 0, hint=" (bytes) or None")
@@ -73,6 +78,8 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
                   among=None):
     """Random force-closure grasps: distinct vertex ids drawn uniformly, kept when force closure.
 
+    Only graspable vertices are drawn (``obj.graspable``: not on internal bodies); when every
+    vertex is graspable the draws are those of ``rng.choice(S, n_fingers, replace=False)``.
     Deterministic for a seed (numpy's PCG64 from ``numpy.random.default_rng(seed)``).  A candidate
     is kept when its GWS insphere radius exceeds ``min_radius`` (and, if ``tws`` is given, the TWS
     is contained).  The kept grasps are the first such candidates in draw order.
@@ -93,19 +100,20 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
       pool: a ``concurrent.futures.Executor`` to run Qhull in (default: a pool of ``threads``
         threads made for this call).
       wrenches: the caller's ``wrench_table(obj, contact)`` (S, M, K) float64; None: computed here.
-      among: (K,) vertex ids to draw fingers from (e.g. ``obj.sites``, as :func:`best_grasp` does);
-        None: every vertex.
+      among: (K,) vertex ids to draw fingers from (e.g. ``obj.sites``, as ``icr.best_grasp`` does;
+        those on internal bodies are left out); None: every graspable vertex.
     Returns:
       (count, n_fingers) int64; with ``return_hulls``, (grasps, list of count hulls).
     Raises:
       ICRError: fewer than ``count`` force-closure grasps were found within ``max_tries``.
+      InvalidGraspError: fewer graspable vertices than ``n_fingers``.
     """
     contact = default_contact() if contact is None else contact
     _check_arguments(obj, contact, tws, n_fingers, count, seed, hull_memory, max_tries, min_radius)
     threads = thread_count(threads)
     budget = np.inf if hull_memory is None else int(hull_memory)
     W64 = wrench_table(obj, contact) if wrenches is None else _check_wrenches(obj, contact, wrenches)
-    ids = None if among is None else _check_among(obj, among, n_fingers)
+    ids = np.flatnonzero(obj.graspable) if among is None else _check_among(obj, among, n_fingers)
     rng = np.random.default_rng(seed)
     max_tries = max_tries if max_tries is not None else 200 * count + 1000
 
@@ -125,8 +133,8 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
     else:
         ctx = nullcontext(pool)
     with ctx as ex:
-        out, hulls = _draw(obj.num_points if ids is None else ids, W64, rng, n_fingers, count, max_tries,
-                           min_radius, screen and min_radius >= 0, hull, ex, threads, budget)
+        out, hulls = _draw(ids, W64, rng, n_fingers, count, max_tries, min_radius,
+                           screen and min_radius >= 0, hull, ex, threads, budget)
     grasps = np.array(out, dtype=np.int64).reshape(count, n_fingers)
     return (grasps, hulls) if return_hulls else grasps
 
@@ -135,18 +143,22 @@ def _check_among(obj, among, n_fingers) -> np.ndarray:
     from .mesh import vertex_ids
 
     ids = np.unique(vertex_ids(among, obj.num_points, "candidate vertex id").reshape(-1))
+    ids = ids[obj.graspable[ids]]                        # never a finger on an internal body
     if len(ids) < n_fingers:
-        raise InvalidGraspError(f"{n_fingers} fingers need {n_fingers} distinct candidate vertices; "
+        raise InvalidGraspError(f"{n_fingers} fingers need {n_fingers} distinct graspable candidate vertices; "
                                 f"only {len(ids)} given")
     return ids
 
 
-def _draw(S, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex, threads, budget):
+def _draw(ids, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex, threads, budget):
     """The drawing loop of random_grasps: (kept candidates, their hulls or None past ``budget``).
 
-    ``S``: the vertex count (draw from every vertex) or an array of candidate ids (``rng.choice``
-    draws from its elements)."""
+    Candidates are drawn from the vertex ids ``ids`` (sorted), as positions into it: with every
+    vertex graspable (ids = 0..S-1) they are the ids ``rng.choice(S, ...)`` gives.
+    """
     K = W64.shape[2]
+    S = len(ids)
+    remap = S < W64.shape[0]
     out, hulls, tries = [], [], 0
     kept = hulled = 0
     run = ex.map if ex is not None else (lambda f, xs, chunksize=1: map(f, xs))
@@ -157,6 +169,8 @@ def _draw(S, W64, rng, n_fingers, count, max_tries, min_radius, screen, hull, ex
                            f"in {tries} random tries (min_radius {min_radius}); the contact model may be too "
                            f"weak for this object (try more fingers or more friction)")
         cands = np.stack([rng.choice(S, size=n_fingers, replace=False) for _ in range(n_draw)])
+        if remap:
+            cands = ids[cands]
         tries += n_draw
         todo = np.ones(n_draw, bool)
         if screen:
