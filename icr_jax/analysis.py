@@ -182,7 +182,8 @@ def regions_as_masks(obj, regions) -> np.ndarray:
 
 def region_measures(obj, result) -> tuple[np.ndarray, np.ndarray]:
     """((N,) areas, (N,) radii) of a result: its own ``areas`` / ``radii`` when it has them
-    (ICRResult, or its to_json dict), else computed from its regions and grasp."""
+    (ICRResult, or its to_json dict), else computed from its regions and grasp; nan where a
+    region is not resolved (:func:`region_resolved`)."""
     get = result.get if isinstance(result, dict) else (lambda k: getattr(result, k, None))
     areas, radii = get("areas"), get("radii")
     if areas is not None and radii is not None:
@@ -190,7 +191,8 @@ def region_measures(obj, result) -> tuple[np.ndarray, np.ndarray]:
         return f(areas), f(radii)
     regions, grasp = _unpack(result)
     m = regions_as_masks(obj, regions)
-    return region_areas(obj, m), region_radii(obj, m, grasp)
+    ok = region_resolved(obj, m, grasp)
+    return np.where(ok, region_areas(obj, m), np.nan), np.where(ok, region_radii(obj, m, grasp), np.nan)
 
 
 def display_units(obj) -> tuple[str, float]:

@@ -20,7 +20,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from .analysis import display_units, region_areas, region_measures, regions_as_masks
+from .analysis import display_units, region_areas, region_measures, region_resolved, regions_as_masks
 from .errors import InvalidOptionError
 from .plot_views import VIEWS, _camera_axes, _panel_height, _view_dir, region_views, resolve_views
 
@@ -144,6 +144,10 @@ def _visible(P, faces, pts, d, eps):
 
 
 
+#: regions of fewer vertices get larger dots and a ring around their seed, so that they show
+SMALL_REGION = 8
+
+
 def _face_labels(faces, regions, S):
     """(F,) int: index of the first region holding all three vertices of each face, -1 if none."""
     lab = np.full(len(faces), -1, np.int64)
@@ -193,14 +197,18 @@ def _draw_markers_3d(ax, obj, regions, grasp, lab, colours, d, marker_scale):
             continue
         vis = _visible(P, faces, P[r], d, eps)
         off = P[r] + 2e-3 * size * d  # nudge towards the camera so they sit on the surface
+        small = len(regions[n]) < SMALL_REGION     # a few dots of the usual size would not show
         if vis.any():
-            ax.scatter(*off[vis].T, s=9 * marker_scale, c=colours[n], depthshade=False,
-                       edgecolors="none", zorder=3)
+            ax.scatter(*off[vis].T, s=(30 if small else 9) * marker_scale, c=colours[n], depthshade=False,
+                       edgecolors="black" if small else "none", linewidths=0.5, zorder=3)
     for n, g in enumerate(grasp):
         if g < 0:
             continue
         vis = bool(_visible(P, faces, P[g][None], d, eps)[0])
         p = P[g] + 4e-3 * size * d
+        if len(regions[n]) < SMALL_REGION and vis:   # a ring that shows where a small region is
+            ax.scatter(*p, s=320 * marker_scale, facecolors="none", edgecolors=colours[n], marker="o",
+                       linewidths=2.0, depthshade=False, zorder=4)
         if vis:
             ax.scatter(*p, s=70 * marker_scale, c=colours[n], marker="o", edgecolors="black",
                        linewidths=1.0, depthshade=False, zorder=5)
@@ -342,16 +350,19 @@ def _legend_handles(obj, result, regions, grasp, colours, planar) -> list:
 
     if (grasp >= 0).all():
         areas, radii = region_measures(obj, result)
-    else:   # no seeds: no radii
+        resolved = region_resolved(obj, regions_as_masks(obj, regions), grasp)
+    else:   # no seeds: no radii, and nothing tells whether a region is resolved
         areas, radii = region_areas(obj, regions_as_masks(obj, regions)), np.full(len(regions), np.nan)
+        resolved = np.ones(len(regions), bool)
     unit, k_len = display_units(obj)
     handles = []
     for n, r in enumerate(regions):
         seed = f"seed {int(grasp[n])}, " if grasp[n] >= 0 else ""
+        size = (f"{_measure(areas[n] * k_len ** 2, unit + '²' if unit else 'units²')}, "
+                f"radius {_measure(radii[n] * k_len, unit or 'units')}") if resolved[n] else \
+            "not resolved at this resolution (refine)"
         handles.append(Patch(facecolor=colours[n], edgecolor="black",
-                             label=f"finger {n + 1}: {seed}{len(r)} vertices, "
-                                   f"{_measure(areas[n] * k_len ** 2, unit + '²' if unit else 'units²')}, "
-                                   f"radius {_measure(radii[n] * k_len, unit or 'units')}"))
+                             label=f"finger {n + 1}: {seed}{len(r)} vertices, {size}"))
     if not planar:
         handles.append(Line2D([], [], marker="o", ls="none", mfc="none", mec="0.3", ms=9,
                               label="seed hidden in this view"))

@@ -84,10 +84,19 @@ def test_default_views_face_the_regions(cup, cup_result):
 
 
 def test_legend_shows_area_and_radius_in_mm(cup, cup_result):
-    fig = plot.render_figure(cup, cup_result)
-    texts = [t.get_text() for t in fig.legends[0].get_texts()]
-    a, r = cup_result.areas[0] * 1e6, cup_result.radii[0] * 1e3
-    assert f"{a:.3g} mm²" in texts[0] and f"radius {r:.3g} mm" in texts[0], texts[0]
+    """Resolved regions show area and radius; unresolved ones (the cup's own at 0.75 x the
+    insphere) say so and show no figure."""
+    res = icr.compute_icr(cup, data.CUP_GRASP, tws=icr.SphereTWS(1e-4))
+    assert res.resolved.any() and not cup_result.resolved.any()
+    texts = [t.get_text() for t in plot.render_figure(cup, res).legends[0].get_texts()]
+    for n in range(4):
+        if res.resolved[n]:
+            a, r = res.areas[n] * 1e6, res.radii[n] * 1e3
+            assert f"{a:.3g} mm²" in texts[n] and f"radius {r:.3g} mm" in texts[n], texts[n]
+        else:
+            assert "not resolved" in texts[n] and "mm" not in texts[n]
+    texts = [t.get_text() for t in plot.render_figure(cup, cup_result).legends[0].get_texts()]
+    assert all("not resolved" in t and "mm" not in t for t in texts[:4]), texts
 
 
 def test_visibility():
