@@ -152,9 +152,48 @@ print(j["conditions"])
     ]
 
 
+def _quickstart_refinement():
+    """Area against edge length, smooth and flat surface models."""
+    return [
+        md("""
+## Regions that converge: refining with the smooth surface model
+
+The cup's own regions are a dozen vertices each (`res.resolved` is False): their areas measure
+the mesh more than the grasp. `icr.refine(obj, max_edge)` subdivides the mesh; with
+`surface="smooth"` (the default) a new vertex's normal blends its original face's corner normals,
+so the areas converge as the edge length goes down, while with `surface="flat"` every original
+edge stays a crease and the areas keep shrinking. `bench/convergence.py` measures this on
+low-poly meshes.
+"""),
+        code('''
+import matplotlib.pyplot as plt
+
+diag = float(np.linalg.norm(np.ptp(obj.points, axis=0)))
+edges = [diag / 20, diag / 40, diag / 80]
+curves = {}
+for surface in ("smooth", "flat"):
+    curves[surface] = []
+    for h in edges:
+        r = icr.compute_icr(icr.refine(obj, h, surface=surface), data.CUP_GRASP, contact=contact, tws=tws)
+        curves[surface].append(analysis.region_areas(r.obj, r.masks) * 1e6)   # mm^2, resolved or not
+        print(f"{surface:6s} max edge {1e3 * h:5.2f} mm: {r.obj.num_points:6d} vertices, areas "
+              + " ".join(f"{a:6.1f}" for a in curves[surface][-1]) + " mm^2, resolved " + str(r.resolved.tolist()))
+fig, ax = plt.subplots(figsize=(6, 3.5))
+for surface, style in (("smooth", "-o"), ("flat", "--s")):
+    a = np.array(curves[surface])
+    for n in range(a.shape[1]):
+        ax.plot(1e3 * np.array(edges), a[:, n], style, color=f"C{n}", label=f"finger {n + 1}, {surface}")
+ax.set_xscale("log"); ax.set_xlabel("longest edge (mm)"); ax.set_ylabel("region area (mm²)")
+ax.legend(fontsize=7, ncol=2); fig.tight_layout(); fig.savefig(PICS / "convergence.png", dpi=90)
+display(Image(str(PICS / "convergence.png")))
+'''),
+    ]
+
+
 def quickstart():
-    """The cup: primitive and LP regions, pictures, region centres and saving a result."""
-    return _quickstart_object() + _quickstart_regions() + _quickstart_pictures() + _quickstart_analysis()
+    """The cup: primitive and LP regions, pictures, region centres, refining and saving a result."""
+    return (_quickstart_object() + _quickstart_regions() + _quickstart_pictures() + _quickstart_analysis()
+            + _quickstart_refinement())
 
 
 def sweep():
