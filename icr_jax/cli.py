@@ -351,7 +351,9 @@ def _choose_grasp(args, obj, contact, tws):
     what = (f"random force-closure grasp (seed {args.seed})" if args.best == 1 else
             f"the most forgiving of {args.best} random force-closure grasps (seed {args.seed}; draw "
             f"{b.index + 1}, smallest region radius {_length(obj, b.min_radius)})")
-    return b.grasp.tolist(), f"{what}: vertex ids {' '.join(map(str, b.grasp.tolist()))}", b.result
+    pts = "; ".join(", ".join(f"{c:.6g}" for c in p) for p in obj.file_points()[b.grasp])
+    return (b.grasp.tolist(), f"{what}: vertex ids {' '.join(map(str, b.grasp.tolist()))}, contact points "
+            f"(file coordinates, mesh units) {pts}", b.result)
 
 
 def _length(obj, x) -> str:
