@@ -149,5 +149,20 @@ def test_cases_exercise_ties_and_the_band():
     zones, W = _case(5, 0.6, 0.5)
     G = np.einsum("hk,smk->smh", zones.normals, W) + zones.offsets
     assert (G == 0).any() and ((G != 0) & (np.abs(G) <= BAND)).any()
-    assert np.isclose(BAND, 64 * np.finfo(np.float64).eps * SCALE)
-    assert PAD < -1e29
+
+
+def test_band_covers_float64_rounding_and_padding_never_decides():
+    """What the band and the padding are for: the device's float64 value a . w + e is within the
+    band of the exact one at this scale (|a| <= 1, |w|, |e| <= SCALE, K = 6), and a padding row
+    (offset PAD) is below 0 by far more than the band for any such wrench, so it never fails a
+    column."""
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-1, 1, (20000, K))
+    a /= np.maximum(1.0, np.linalg.norm(a, axis=1, keepdims=True))
+    w = rng.uniform(-SCALE, SCALE, (20000, K))
+    e = rng.uniform(-SCALE, SCALE, 20000)
+    f64 = np.einsum("hk,hk->h", a, w) + e
+    exact = np.einsum("hk,hk->h", a.astype(np.longdouble), w.astype(np.longdouble)) + e.astype(np.longdouble)
+    assert float(np.max(np.abs(f64 - exact))) < BAND
+    pad = np.einsum("hk,hk->h", a, w) + PAD
+    assert (pad < -1e6 * BAND).all()

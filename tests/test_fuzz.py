@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -180,7 +180,8 @@ def test_fuzz_mesh_construction(mesh, damage, seed):
     except icr.ICRError as exc:
         assert damage != "none" or "overflow" in str(exc) or "coincide" in str(exc) or "centre of mass" in str(exc), exc
         return
-    assert damage in ("none", "drop_faces") or (damage == "zero_normal" and False), damage
+    # nan, inf, a zero normal and a face beyond the vertex list are always refused (above)
+    assert damage in ("none", "drop_faces"), damage
     assert np.all(np.isfinite(obj.points)) and np.isfinite(obj.lam) and obj.lam > 0
     np.testing.assert_allclose(np.linalg.norm(obj.normals, axis=1), 1.0, atol=1e-6)
     assert obj.indptr[-1] == len(obj.indices) and obj.indices.max() < obj.num_points
@@ -234,11 +235,11 @@ def test_fuzz_compute(mesh, contact, tws, test, grasp_kind, data):
 @settings(max_examples=20, **SETTINGS)
 @given(meshes(), contacts(), st.integers(1, 5), st.integers(0, 10 ** 6))
 def test_fuzz_batch_of_random_rows(mesh, contact, n_rows, seed):
-    """Batches of random (mostly not force-closure) rows: a status per row, never an exception."""
+    """Batches of random (mostly not force-closure) rows: a status per row, never an exception.
+    A mesh the loader refuses is not a batch case: hypothesis draws another (``assume``)."""
     V, F, center, _ = mesh
     obj = build(V, F, center)
-    if obj is None:
-        return
+    assume(obj is not None)
     rng = np.random.default_rng(seed)
     rows = [rng.choice(obj.num_points, 4, replace=False) for _ in range(n_rows)]
     rows.append([0, 1, 2, obj.num_points])          # out of range

@@ -127,9 +127,15 @@ def test_unknown_attribute_is_an_attribute_error():
 
 PUBLIC_AFTER_SUBMODULES = """
 import importlib, json, pkgutil, types, icr_jax
+OPTIONAL = {"matplotlib", "plotly", "dask", "distributed", "dask_jobqueue", "tqdm"}   # the extras
 for m in pkgutil.iter_modules(icr_jax.__path__):
-    if m.name not in ("__main__", "plot", "plot_views"):   # plotting needs the plot extra
+    if m.name == "__main__":
+        continue
+    try:
         importlib.import_module("icr_jax." + m.name)
+    except ModuleNotFoundError as exc:   # a module of an extra that is not installed: left out
+        if exc.name.split(".")[0] not in OPTIONAL:
+            raise
 print(json.dumps(sorted(n for n in icr_jax.__all__ if isinstance(getattr(icr_jax, n), types.ModuleType))))
 """
 

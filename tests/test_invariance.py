@@ -96,7 +96,8 @@ def test_scale_and_turn_property(scale, shift, turns):
     o = icr.load_object(data.path(), center=None)
     P, N, F = o.file_points(), o.normals, o.faces
     Q = np.linalg.matrix_power(QUARTER, turns)
-    a = icr.compute_icr(icr.from_arrays(P, N, F, center="mass"), data.CUP_GRASP, contact=CONTACT)
+    a = icr.compute_icr(icr.from_arrays(P, N, F, center="mass"), data.CUP_GRASP, contact=CONTACT, test="lp")
     b = icr.compute_icr(icr.from_arrays((P @ Q.T) * scale + shift, N @ Q.T, F, center="mass"), data.CUP_GRASP,
-                        contact=CONTACT)
+                        contact=CONTACT, test="lp")
+    assert a.conditions["test"] == b.conditions["test"] == "lp"
     assert [list(r) for r in a.regions] == [list(r) for r in b.regions]

@@ -53,13 +53,17 @@ def test_render_png_cup(tmp_path, cup, cup_result):
 
 
 def test_region_faces_coloured(cup, cup_result):
-    """Faces whose three vertices lie in a region carry that region's colour."""
+    """A face carries a region's colour exactly when its three vertices lie in that region (and
+    in no earlier one): both directions of the relation."""
     lab = plot._face_labels(cup.faces, cup_result.regions, cup.num_points)
+    taken = np.zeros(len(cup.faces), bool)
     for n, r in enumerate(cup_result.regions):
         m = np.zeros(cup.num_points, bool)
         m[r] = True
-        assert np.array_equal(lab == n, m[cup.faces].all(axis=1) & (lab == n))
-    assert (lab >= 0).sum() > 0
+        inside = m[cup.faces].all(axis=1)
+        np.testing.assert_array_equal(lab == n, inside & ~taken)
+        taken |= inside
+    assert (lab >= 0).sum() > 0 and (lab < 0).sum() > 0
 
 
 def test_render_from_json_dict_and_default_views(tmp_path, cup, cup_result):
