@@ -75,7 +75,7 @@ def qhull(points: np.ndarray):
 def hull_alone(W: np.ndarray, grasps: np.ndarray, threads: int | None = None, bare: bool = False) -> float:
     """Wall seconds for Qhull of every grasp (the same option fallback) in a thread pool.
 
-    ``bare``: icr_jax's own call (``icr_jax.gws.qhull_facets``: the same Qhull run without the
+    ``bare``: icr_jax's own call (``icr_jax.grasp._gws.qhull_facets``: the same Qhull run without the
     volume and area ConvexHull adds) instead of ConvexHull, for comparison.
     """
     from concurrent.futures import ThreadPoolExecutor

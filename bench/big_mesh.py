@@ -123,7 +123,7 @@ def _setup_stages(obj, contact, batch_count, stage):
     import icr_jax as icr
 
     t0 = time.perf_counter()
-    from icr_jax.wrenches import wrench_table
+    from icr_jax.grasp._wrenches import wrench_table
     wrench_table(obj, contact)
     stage("wrench_table", t0)
     t0 = time.perf_counter()

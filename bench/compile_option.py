@@ -1,4 +1,4 @@
-"""icr_jax's per-kernel XLA option (``icr_jax.xla_flags.KERNEL_OPTIONS``) against XLA's defaults.
+"""icr_jax's per-kernel XLA option (``icr_jax.engine._xla_flags.KERNEL_OPTIONS``) against XLA's defaults.
 
 The option (XLA CPU's elemental emitters instead of its fusion emitters) is fixed when
 icr_jax is imported, so the script runs child processes with it (``ICR_JAX_KERNEL_OPTIONS=1``)
@@ -82,10 +82,11 @@ def big_native(repeats: int) -> dict:
     import numpy as np
 
     import speed
-    from icr_jax import growth, xla_flags
-    from icr_jax.batch import prepare_batch
-    from icr_jax.icr import decision_band, device_tables
-    from icr_jax.zones import zone_table
+    from icr_jax.kernels import _growth as growth
+    from icr_jax.engine import _xla_flags as xla_flags
+    from icr_jax.engine._preparation import prepare_batch
+    from icr_jax.kernels._tables import decision_band, device_tables
+    from icr_jax.kernels._zone_table import zone_table
 
     obj, _ = speed.make_object("cup", 3)
     contact, dtype = speed.contact_for(), np.float32
@@ -99,7 +100,7 @@ def big_native(repeats: int) -> dict:
             np.bool_(True))
     statics = ("queue_capacity", "key_rows", "row_chunk")
     kw = dict(queue_capacity=obj.num_points + 1, key_rows=growth.NATIVE_KEY_ROWS, row_chunk=growth.NATIVE_ROW_CHUNK)
-    fns = {"plain": growth._grow_native_packed, "options": xla_flags.kernel_jit(growth._grow_native_packed,
+    fns = {"plain": growth.grow_sequential_packed, "options": xla_flags.kernel_jit(growth.grow_sequential_packed,
                                                                                static_argnames=statics)}
     out, first, warm = {}, {}, {k: [] for k in fns}
     for k, f in fns.items():

@@ -32,7 +32,7 @@ import trimesh
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import icr_jax as icr  # noqa: E402
-from icr_jax.refinement import AUTO_RESOLUTION  # noqa: E402
+from icr_jax.mesh._refinement import AUTO_RESOLUTION  # noqa: E402
 from provenance import HERE, library_state, machine_info  # noqa: E402
 
 

@@ -33,8 +33,8 @@ sys.path.insert(0, HERE)
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
-from icr_jax.sweep import chunk_seed  # noqa: E402
-from icr_jax.wrenches import wrench_table  # noqa: E402
+from icr_jax.sweep._driver import chunk_seed  # noqa: E402
+from icr_jax.grasp._wrenches import wrench_table  # noqa: E402
 
 from provenance import library_state, machine_info  # noqa: E402
 

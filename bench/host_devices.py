@@ -41,8 +41,8 @@ def split_cpu(argv=None) -> str:
     record ``jax.devices()`` in their output, so a run can be checked afterwards.  The flag is
     set by ``icr_jax.cli.split_host_cpu``, as for ``icr-jax sweep --host-devices``.
     """
-    from icr_jax.cli import split_host_cpu   # imports JAX without starting its backend
-    from icr_jax.xla_flags import use_native_loops
+    from icr_jax.cli._main import split_host_cpu   # imports JAX without starting its backend
+    from icr_jax.engine._xla_flags import use_native_loops
 
     use_native_loops()
     split_host_cpu(requested(sys.argv[1:] if argv is None else argv))

@@ -44,9 +44,9 @@ import icr_jax as icr  # noqa: E402
 from provenance import library_state, machine_info  # noqa: E402
 
 icr.use_native_loops()  # before any JAX computation
-from icr_jax.tws import epsilon  # noqa: E402
-from icr_jax.wrenches import primitive_wrenches  # noqa: E402
-from icr_jax.zones import zone_lists  # noqa: E402
+from icr_jax.grasp._tws import epsilon  # noqa: E402
+from icr_jax.grasp._wrenches import primitive_wrenches  # noqa: E402
+from icr_jax.grasp._zones import zone_lists  # noqa: E402
 
 GRASP = [8, 22, 38, 52]
 TWS_RADIUS = 1e-3

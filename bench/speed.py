@@ -51,7 +51,7 @@ split_cpu()  # native loops, one XLA CPU device per core, before JAX starts (hos
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
-from icr_jax.xla_flags import native_loops  # noqa: E402
+from icr_jax.engine._xla_flags import native_loops  # noqa: E402
 from baseline import Baseline, compare_regions, hull_alone  # noqa: E402
 from provenance import library_state, machine_info  # noqa: E402
 from speed_report import plot, print_tables  # noqa: E402

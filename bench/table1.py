@@ -46,7 +46,7 @@ import tempfile  # noqa: E402
 import numpy as np  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
-from icr_jax import sweep  # noqa: E402
+from icr_jax.sweep import _driver as sweep
 
 from provenance import library_state, machine_info  # noqa: E402
 

@@ -1,6 +1,6 @@
 """``python -m icr_jax``: the ``icr-jax`` command line."""
 import sys
 
-from .cli import main
+from icr_jax.cli._main import main
 
 sys.exit(main())

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 
-from .errors import InvalidOptionError
+from icr_jax.errors import InvalidOptionError
 
 __all__ = ["vertex_areas", "region_areas", "region_radii", "region_resolved", "RESOLVED_RINGS", "region_measures", "display_units", "regions_as_masks",
            "file_regions", "region_centres", "region_medoid", "uncertainty_grasp_index", "snap_to_vertex"]

@@ -136,7 +136,7 @@ def error_for(status, message: str, insphere_radius: float = float("nan"), worst
               violation: float = float("nan")) -> ICRError:
     """The ICRError subclass that reports a non-OK :class:`~icr_jax.result.Status` (the one
     rule for every caller); the other arguments fill in its attributes where they are known."""
-    from .result import Status
+    from icr_jax.result import Status
 
     status = Status(int(status))
     if status == Status.NOT_FORCE_CLOSURE:

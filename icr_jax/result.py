@@ -16,11 +16,12 @@ import math
 from typing import Any, Optional
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from .analysis import region_areas, region_radii, region_resolved
+from icr_jax.analysis import region_areas, region_radii, region_resolved
 
-__all__ = ["Status", "ICRResult", "BatchResult"]
+__all__ = ["Status", "ICRResult", "BatchResult", "conditions", "describe_contact"]
 
 
 class Status(enum.IntEnum):
@@ -297,7 +298,7 @@ class BatchResult(_Measured):
     def result(self, i: int, throw: bool = False) -> ICRResult:
         """Grasp ``i`` as an :class:`ICRResult`; with ``throw``, its status's ICRError subclass
         (NotForceClosureError, HullError, ...) is raised where the status is not OK."""
-        from .errors import check_bool, check_int, error_for
+        from icr_jax.errors import check_bool, check_int, error_for
 
         i = check_int("i", i, -len(self), len(self) - 1)
         throw = check_bool("throw", throw)
@@ -318,3 +319,40 @@ class BatchResult(_Measured):
 def _num(x):
     x = float(x)
     return None if not np.isfinite(x) else x
+
+
+def describe_contact(obj, contact) -> dict:
+    """contact.describe(), with the cone a planar object actually gets (always 2 edges)."""
+    d = contact.describe()
+    if obj.wrench_dim == 3 and "edges" in d:
+        d["edges_requested"] = d["edges"]
+        d["edges"] = 2
+    return d
+
+
+def conditions(obj, contact, tws, test, explore, dtype, grasp=None) -> dict:
+    """Every parameter of a computation, JSON-ready: the object, contact model, TWS, test,
+    exploration, device dtype, normals policy, numbering and surface model (``conditions`` of
+    ICRResult and BatchResult)."""
+    d = {
+        "model": obj.name,
+        "num_vertices": obj.num_points,
+        "origin": obj.origin_kind,
+        "origin_point": [float(x) for x in obj.origin],
+        "lambda": float(obj.lam),
+        "contact": describe_contact(obj, contact),
+        "tws": tws.describe(),
+        "test": test,
+        "explore": explore,
+        "dtype": jnp.dtype(dtype).name,
+        "normals": obj.info.get("normals", "given"),
+        "numbering": "object",
+        "resolution": (obj.info.get("refined") or {}).get("max_edge"),
+        "surface": (obj.info.get("refined") or {}).get("surface"),
+        "crease_angle": (obj.info.get("refined") or {}).get("crease_angle"),
+    }
+    if obj.info.get("center_fallback"):
+        d["center_fallback"] = obj.info["center_fallback"]
+    if grasp is not None:
+        d["grasp"] = [int(x) for x in grasp]
+    return d

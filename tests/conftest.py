@@ -44,7 +44,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from icr_jax.xla_flags import use_native_loops  # noqa: E402
+from icr_jax.engine._xla_flags import use_native_loops  # noqa: E402
 
 # the tests run as the command line and the notebooks do: XLA's native-loop option in force
 # (asked for before anything starts JAX's backends), so the native growth kernel is exercised
@@ -88,7 +88,7 @@ def pytest_xdist_auto_num_workers(config):
     """
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
         return None
-    from icr_jax.preparation import cpu_count
+    from icr_jax.engine._preparation import cpu_count
     return max(1, min(cpu_count(), 4))
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import analysis, data
+from icr_jax import analysis
+from icr_jax import data
 
 
 def grid(nx=3, ny=3, spacing=(1.0, 1.0)):

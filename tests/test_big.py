@@ -21,9 +21,10 @@ import pytest
 
 import icr_jax as icr
 from icr_jax import data
-from icr_jax import growth
-from icr_jax import icr as core
-from icr_jax.wrenches import wrench_table
+from icr_jax.kernels import _growth as growth
+from icr_jax.grasp import _prepare as core
+from icr_jax.kernels import _tables as tables
+from icr_jax.grasp._wrenches import wrench_table
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -113,12 +114,12 @@ def test_compute_icr_reallocates_a_tiny_queue(cup, ref):
 def test_grow_many_flags_overflow_instead_of_truncating(cup, ref):
     contact, tws, want = ref
     prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), tws)
-    dtype = core.float_dtype(None)
-    Wd, nbd, wscale = core.device_tables(cup, contact, dtype)
+    dtype = tables.float_dtype(None)
+    Wd, nbd, wscale = tables.device_tables(cup, contact, dtype)
     N, S = len(prep.grasp), cup.num_points
     args = (Wd, nbd, jnp.asarray(prep.grasp, jnp.int32), jnp.asarray(prep.zones.A, dtype),
             jnp.asarray(prep.zones.e, dtype), jnp.zeros((N, S + 1), jnp.int8),
-            jnp.full((N,), core.decision_band(dtype, wscale, prep.eps), dtype))
+            jnp.full((N,), tables.decision_band(dtype, wscale, prep.eps), dtype))
     small = growth.grow_many(*args, test="primitive", lanes=N, queue_capacity=TINY_Q, chunk=8)
     ample = growth.grow_many(*args, test="primitive", lanes=N, queue_capacity=S, chunk=8)
     over = np.asarray(small.overflow)
@@ -144,7 +145,7 @@ def test_batch_reallocates_a_tiny_queue(cup, ref):
 
 @pytest.mark.parametrize("name, value", [("queue_capacity", 0), ("lanes", 0), ("chunk", 0), ("chunk", 1.5)])
 def test_grow_many_rejects_empty_capacities(cup, name, value):
-    Wd, nbd, _ = core.device_tables(cup, icr.Frictional(mu=0.5, edges=8), core.float_dtype(None))
+    Wd, nbd, _ = tables.device_tables(cup, icr.Frictional(mu=0.5, edges=8), tables.float_dtype(None))
     kw = dict(test="primitive", lanes=1, queue_capacity=8, chunk=2)
     kw[name] = value
     with pytest.raises(icr.InvalidOptionError, match=name):
@@ -160,12 +161,12 @@ def test_dense_pass_skips_padding_problems_exactly(cup):
     threshold), and the batch's dense path equals compute_icr's."""
     contact = icr.Frictional(mu=0.5, edges=8)
     prep = core.prepare_grasp(wrench_table(cup, contact), np.asarray(data.CUP_GRASP), icr.InsphereTWS(0.75))
-    dtype = core.float_dtype(None)
-    Wd, _, wscale = core.device_tables(cup, contact, dtype)
+    dtype = tables.float_dtype(None)
+    Wd, _, wscale = tables.device_tables(cup, contact, dtype)
     A = np.concatenate([prep.zones.A, np.zeros((2,) + prep.zones.A.shape[1:])])
     e = np.concatenate([prep.zones.e, np.full((1,) + prep.zones.e.shape[1:], -1e30),
                         np.full((1,) + prep.zones.e.shape[1:], -1e28)])
-    band = jnp.full((6,), core.decision_band(dtype, wscale, prep.eps), dtype)
+    band = jnp.full((6,), tables.decision_band(dtype, wscale, prep.eps), dtype)
     ok, und = growth.decide_all(Wd, jnp.asarray(A, dtype), jnp.asarray(e, dtype),
                                 jnp.zeros((6, cup.num_points + 1), jnp.int8), band, test="primitive")
     ok, und = np.asarray(ok), np.asarray(und)

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import cli, data
+from icr_jax.cli import _main as cli
+from icr_jax import data
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""Sweeps on Dask (icr_jax.cluster): the same bytes as one process, and nothing lost when a
+"""Sweeps on Dask (icr_jax.sweep._cluster): the same bytes as one process, and nothing lost when a
 worker dies mid-task.
 
 One LocalCluster of 2 single-threaded worker processes for the slow tests; tiny sweeps of the
@@ -17,8 +17,9 @@ import pytest
 distributed = pytest.importorskip("distributed", reason="the cluster extra (pip install 'icr-jax[cluster]')")
 
 import icr_jax as icr  # noqa: E402
-from icr_jax import data, sweep  # noqa: E402
-from icr_jax.sweep_files import read_json  # noqa: E402
+from icr_jax import data
+from icr_jax.sweep import _driver as sweep
+from icr_jax.sweep._files import read_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 # the module on one xdist worker (--dist loadgroup), so its module fixtures are built once; the
@@ -43,7 +44,7 @@ def one_process(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def client():
-    from icr_jax.cluster import local_client
+    from icr_jax.sweep._cluster import local_client
     os.environ["PYTHONPATH"] = str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")
     c, cluster = local_client(2)
     yield c
@@ -143,7 +144,7 @@ class _StandIn:
 
 @pytest.mark.parametrize("given, want", [(None, 3), (2, 2)])
 def test_worker_plugin_uses_the_workers_threads(given, want):
-    from icr_jax.cluster import SweepWorker
+    from icr_jax.sweep._cluster import SweepWorker
     obj = data.cup()
     args = sweep.sweep_arguments(obj, CONDS, 8, 4, 4, 2, "float32")
     kw = {} if given is None else {"threads": given}

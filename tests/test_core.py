@@ -6,8 +6,9 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-from icr_jax import inclusion, zones as zmod
-from icr_jax.wrenches import rotations
+from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.grasp import _zones as zmod
+from icr_jax.grasp._wrenches import rotations
 
 from conftest import icr_obj, model_path
 
@@ -167,7 +168,7 @@ def test_bare_qhull_is_convexhull_without_volume():
     """gws.qhull_facets gives ConvexHull's facets exactly, for every option set the GWS tries
     (and through ConvexHull itself, its fallback, with bare=False)."""
     from scipy.spatial import ConvexHull, QhullError
-    from icr_jax import gws as gmod
+    from icr_jax.grasp import _gws as gmod
 
     obj = icr_obj("cup")
     c = icr.Frictional(0.2, 8, centre_wrench=True)
@@ -374,7 +375,7 @@ def test_random_grasps_deterministic_and_force_closure():
 
 
 def test_random_grasps_hull_memory_keeps_a_prefix():
-    from icr_jax.sampling import hull_bytes as _hull_bytes
+    from icr_jax.grasp._sampling import hull_bytes as _hull_bytes
     obj = icr_obj("sphere")
     c = icr.Frictional(0.5, 6)
     g, hulls = icr.random_grasps(obj, c, 4, 6, seed=3, return_hulls=True)

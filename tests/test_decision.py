@@ -24,8 +24,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from icr_jax import growth, inclusion
-from icr_jax.zones import PAD, SearchZones, zone_table
+from icr_jax.kernels import _growth as growth
+from icr_jax.kernels import _growth_native as growth_native
+from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.kernels._zone_table import PAD, zone_table
+from icr_jax.grasp._zones import SearchZones
 
 S, M, K, Z, R = 24, 4, 6, 3, 8           # vertices (vertex 0 is the seed), columns, dims, zones, rows
 SCALE = 4.0
@@ -81,10 +84,10 @@ def _device_forms(W, A, e, table, band, star, path, seeds):
                              optimistic=False),
             growth.grow_many(W, star, seeds, table, None, none, band, test="primitive", lanes=2, queue_capacity=S,
                              chunk=3, optimistic=False),
-            growth.grow_native(W, star, seeds, table, none, band, False, queue_capacity=S)]
+            growth_native.grow_native(W, star, seeds, table, none, band, False, queue_capacity=S)]
     forms += [(g.member, ~g.undecided) for g in runs]
     paths = [growth.grow_many(W, path, seeds, table, None, none, band, test="primitive", lanes=1, queue_capacity=S),
-             growth.grow_native(W, path, seeds, table, none, band, True, queue_capacity=S)]
+             growth_native.grow_native(W, path, seeds, table, none, band, True, queue_capacity=S)]
     return (jnp.stack([jnp.stack([p[0], d[0]]) for p, d in forms]),
             jnp.stack([jnp.stack([g.member[0], g.undecided[0]]) for g in paths]))
 

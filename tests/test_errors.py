@@ -465,8 +465,9 @@ def test_batch_row_checks_at_once_match_check_grasp(cup):
     """Integer rows are checked for all rows at once (preparation._rows_ok); every row gets the verdict
     and message check_grasp gives it alone, with and without hulls."""
     from hypothesis import given, settings, strategies as st
-    from icr_jax import batch, preparation
-    from icr_jax.icr import check_grasp
+    from icr_jax.engine import _preparation as batch
+    from icr_jax.engine import _preparation as preparation
+    from icr_jax.grasp._prepare import check_grasp
 
     S = cup.num_points
 
@@ -520,7 +521,7 @@ def test_batch_call_errors(cup, grasps, kw, cls, needles):
 def test_empty_batch_gives_an_empty_result(cup, test):
     """What random_grasps(count=0) returns is a batch of no grasps, not an error; the functional
     core, whose capacities come from the grasps, says why it needs one."""
-    from icr_jax import kernels
+    from icr_jax.kernels import _functional as kernels
     b = icr.compute_icr_batch(cup, icr.random_grasps(cup, count=0), test=test)
     assert len(b) == 0 and b.masks.shape == (0, 4, cup.num_points) and b.sizes.shape == (0, 4)
     assert b.regions == () and b.messages == () and b.num_points.shape == (0,)
@@ -591,7 +592,7 @@ def test_real_parameters_take_numpy_and_jax_scalars():
 
 
 def test_call_options_of_the_wrong_kind(cup):
-    from icr_jax.preparation import prepare_batch
+    from icr_jax.engine._preparation import prepare_batch
     g = [list(data.CUP_GRASP)]
     raises(icr.InvalidOptionError, lambda: icr.compute_icr(cup, g[0], engines={}), "EngineCache", "dict")
     raises(icr.InvalidOptionError, lambda: icr.compute_icr_batch(cup, g, throw="no"), "throw", "'no'")

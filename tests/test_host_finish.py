@@ -19,9 +19,11 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import icr as core
-from icr_jax.inclusion import decide_host
-from icr_jax.wrenches import wrench_table
+from icr_jax.grasp import _prepare as core
+from icr_jax.finish import _certify as certify
+from icr_jax.kernels import _zone_table as ztab
+from icr_jax.finish._host import decide_host
+from icr_jax.grasp._wrenches import wrench_table
 
 from conftest import icr_obj
 
@@ -128,7 +130,7 @@ def test_finish_on_host_recovers_the_exact_region(cup, exact):
         for n, (ok, region) in enumerate(fingers):
             seed = int(prep.grasp[n])
             for lost, member, und in _states(region, seed, ok, cup.indptr, cup.indices):
-                m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, n, member, und,
+                m, decided, _ = certify.finish_on_host("primitive", W64, prep.zones, n, member, und,
                                                     cup.indptr, cup.indices, limit=10_000)
                 assert m is not None
                 np.testing.assert_array_equal(m, region)
@@ -150,10 +152,10 @@ def test_finish_on_host_hands_back_over_the_limit(cup, exact):
     lost, member, und = _states(region, seed, ok, cup.indptr, cup.indices)[0]
     assert lost >= 3
     limit = int(und.sum()) + 1
-    m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, n, member, und,
+    m, decided, _ = certify.finish_on_host("primitive", W64, prep.zones, n, member, und,
                                         cup.indptr, cup.indices, limit=limit)
     assert m is None and len(decided) == limit
-    m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, n, member, und,
+    m, decided, _ = certify.finish_on_host("primitive", W64, prep.zones, n, member, und,
                                         cup.indptr, cup.indices, limit=0)
     assert m is None and decided == []
 
@@ -168,7 +170,7 @@ def test_failing_undecided_vertex_changes_nothing(cup, exact):
     u = int(np.flatnonzero(nb & ~region)[0])
     und = np.zeros_like(region)
     und[u] = True
-    m, decided, _ = core.finish_on_host("primitive", W64, prep.zones, 0, region, und, cup.indptr, cup.indices)
+    m, decided, _ = certify.finish_on_host("primitive", W64, prep.zones, 0, region, und, cup.indptr, cup.indices)
     np.testing.assert_array_equal(m, region)
     assert decided == [(u, False)]
 
@@ -180,7 +182,7 @@ def test_regions_same_without_host_completion(cup, monkeypatch, test):
     kw = dict(contact=CONTACT, tws=TWS, test=test)
     with_host = icr.compute_icr_batch(cup, grasps, **kw)
     assert with_host.host_decisions.sum() > 0      # these grasps do have undecided vertices
-    monkeypatch.setattr(core, "HOST_GROWTH_LIMIT", 0)
+    monkeypatch.setattr(certify, "HOST_GROWTH_LIMIT", 0)
     rerun = icr.compute_icr_batch(cup, grasps, **kw)
     np.testing.assert_array_equal(with_host.masks, rerun.masks)
     i = int(np.argmax(with_host.host_decisions))
@@ -192,8 +194,8 @@ def test_regions_same_without_host_completion(cup, monkeypatch, test):
 # ----------------------------------------------------------------------------- the zone table
 
 def _problems(cup, count, seed, dtype=np.float32):
-    from icr_jax.batch import prepare_batch
-    from icr_jax.icr import device_tables
+    from icr_jax.engine._preparation import prepare_batch
+    from icr_jax.kernels._tables import device_tables
     grasps = icr.random_grasps(cup, CONTACT, 4, count, seed=seed)
     preps = prepare_batch(cup, grasps, CONTACT, TWS, None, None)
     Wd, nbd, wscale = device_tables(cup, CONTACT, dtype)
@@ -207,14 +209,15 @@ def test_zone_table_gives_the_dense_zones_growth(cup):
     """grow_many from a ZoneTable (facet ids, gathered per lane) equals grow_many from the padded
     (F, Z, R, K) zones, including padding problems and the overrides."""
     import jax.numpy as jnp
-    from icr_jax import growth, zones as zmod
-    from icr_jax.icr import decision_band
+    from icr_jax.kernels import _growth as growth
+    from icr_jax.grasp import _zones as zmod
+    from icr_jax.kernels._tables import decision_band
     preps, Wd, nbd, wscale, Z, R = _problems(cup, 5, 3)
     N, S = 4, cup.num_points
     F = len(preps) * N + 3                        # three padding problems
     K = preps[0].zones.normals.shape[1]
     A = np.zeros((F, Z, R, K), np.float32)
-    e = np.full((F, Z, R), zmod.PAD, np.float32)
+    e = np.full((F, Z, R), ztab.PAD, np.float32)
     seeds = np.full(F, S, np.int32)
     band = np.zeros(F, np.float32)
     for j, p in enumerate(preps):
@@ -225,8 +228,8 @@ def test_zone_table_gives_the_dense_zones_growth(cup):
         band[j * N:(j + 1) * N] = decision_band(np.float32, wscale, p.eps)
     overrides = np.zeros((F, S + 1), np.int8)
     overrides[1, cup.indices[cup.indptr[seeds[1]]]] = growth.FAIL     # one forced decision
-    table = zmod.zone_table([p.zones for p in preps], F, Z, R, np.float32)
-    assert sum(p.zones.normals.shape[0] for p in preps) < zmod.table_rows(F, Z, R, K)
+    table = ztab.zone_table([p.zones for p in preps], F, Z, R, np.float32)
+    assert sum(p.zones.normals.shape[0] for p in preps) < ztab.table_rows(F, Z, R, K)
     kw = dict(test="primitive", lanes=6, queue_capacity=S, chunk=8, optimistic=False)
     dense = growth.grow_many(Wd, nbd, jnp.asarray(seeds), jnp.asarray(A), jnp.asarray(e), jnp.asarray(overrides),
                              jnp.asarray(band), **kw)
@@ -245,7 +248,7 @@ def test_table_rows_bound_is_the_zone_row_count(n_fingers, edges):
     which is what table_rows relies on; checked on cup grasps of several sizes."""
     cup = icr_obj("cup")
     contact = icr.Frictional(mu=0.6, edges=edges, centre_wrench=True)
-    from icr_jax.batch import prepare_batch
+    from icr_jax.engine._preparation import prepare_batch
     grasps = icr.random_grasps(cup, contact, n_fingers, 4, seed=n_fingers)
     for p in prepare_batch(cup, grasps, contact, TWS, None, None):
         H, K = p.zones.normals.shape
@@ -253,9 +256,9 @@ def test_table_rows_bound_is_the_zone_row_count(n_fingers, edges):
 
 
 def test_zone_table_rejects_zones_that_do_not_fit(cup):
-    from icr_jax import zones as zmod
+    from icr_jax.grasp import _zones as zmod
     preps, *_, Z, R = _problems(cup, 2, 4)
     with pytest.raises(icr.CapacityError, match="do not fit"):
-        zmod.zone_table([p.zones for p in preps], 4, Z, R, np.float32)      # 8 problems into 4
+        ztab.zone_table([p.zones for p in preps], 4, Z, R, np.float32)      # 8 problems into 4
     with pytest.raises(icr.CapacityError, match="do not fit"):
-        zmod.zone_table([p.zones for p in preps], 8, Z, R // 2, np.float32)  # rows too few
+        ztab.zone_table([p.zones for p in preps], 8, Z, R // 2, np.float32)  # rows too few

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 import icr_jax as icr
-from icr_jax import xla_flags
+from icr_jax.engine import _xla_flags as xla_flags
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -112,7 +112,7 @@ def test_use_native_loops_after_jax_started_warns_and_changes_nothing():
     assert len(messages) == 1 and "before the first JAX computation" in messages[0]
 
 
-@pytest.mark.parametrize("name", ["data", "analysis", "plot", "sweep", "batch", "mesh"])
+@pytest.mark.parametrize("name", ["data", "analysis", "plot", "sweep", "mesh", "kernels", "engine", "grasp", "api"])
 def test_submodules_are_attributes(name):
     mod = getattr(icr, name)
     assert isinstance(mod, types.ModuleType) and mod.__name__ == f"icr_jax.{name}"

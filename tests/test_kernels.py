@@ -16,11 +16,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import icr_jax as icr
-from icr_jax import data, kernels
-from icr_jax.inclusion import decide_host
+from icr_jax import data
+from icr_jax.kernels import _functional as kernels
+from icr_jax.finish._host import decide_host
 from icr_jax.result import Status
-from icr_jax.wrenches import primitive_wrenches
-from icr_jax.zones import SearchZones
+from icr_jax.grasp._wrenches import primitive_wrenches
+from icr_jax.grasp._zones import SearchZones
 
 # the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
 pytestmark = pytest.mark.xdist_group("test_kernels")

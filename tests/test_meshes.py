@@ -15,8 +15,9 @@ import trimesh
 from scipy.spatial import cKDTree
 
 import icr_jax as icr
-from icr_jax import data, welding
-from icr_jax.mesh import MeshWarning
+from icr_jax import data
+from icr_jax.mesh import _welding as welding
+from icr_jax.mesh._load import MeshWarning
 
 import reference as ref
 

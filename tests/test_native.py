@@ -1,4 +1,4 @@
-"""The sequential growth kernel (growth.grow_native) and the XLA setting it relies on.
+"""The sequential growth kernel (growth_native.grow_native) and the XLA setting it relies on.
 
 * ``native_loops`` reports whether loops are really compiled natively: not where a user's own
   XLA_FLAGS sets a small threshold, where ICR_JAX_NATIVE_LOOPS=0, or where JAX started before
@@ -26,11 +26,13 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import growth, xla_flags
-from icr_jax.batch import prepare_batch
+from icr_jax.kernels import _growth as growth
+from icr_jax.kernels import _growth_native as growth_native
+from icr_jax.engine import _xla_flags as xla_flags
+from icr_jax.engine._preparation import prepare_batch
 from icr_jax.errors import InvalidOptionError
-from icr_jax.icr import decision_band, device_tables
-from icr_jax.zones import zone_table
+from icr_jax.kernels._tables import decision_band, device_tables
+from icr_jax.kernels._zone_table import zone_table
 
 from conftest import icr_obj
 
@@ -48,7 +50,7 @@ def _run(code: str, env_extra: dict) -> str:
     return r.stdout.strip().splitlines()[-1]
 
 
-PROBE = ("import os, icr_jax; from icr_jax.xla_flags import native_loops; "
+PROBE = ("import os, icr_jax; from icr_jax.engine._xla_flags import native_loops; "
          "print(repr((os.environ.get('XLA_FLAGS'), native_loops())))")
 
 
@@ -65,7 +67,7 @@ def test_turned_off_or_too_late_means_lanes():
     flags, native = eval(_run(PROBE, {"ICR_JAX_NATIVE_LOOPS": "0"}))
     assert flags is None and native is False
     code = ("import jax, jax.numpy as jnp; jnp.zeros(1); import os, icr_jax; "
-            "from icr_jax.xla_flags import native_loops; "
+            "from icr_jax.engine._xla_flags import native_loops; "
             "print(repr((os.environ.get('XLA_FLAGS'), native_loops(), "
             "icr_jax.Method().plan('primitive', 'connected').native)))")
     flags, native, chosen = eval(_run(code, {}))
@@ -78,7 +80,7 @@ def test_kernel_jit_compiles_with_the_options():
     and XLA accepts them."""
     import jax
 
-    from icr_jax import runner
+    from icr_jax.engine import _runner as runner
 
     assert dict(xla_flags.KERNEL_OPTIONS) == {"xla_cpu_use_fusion_emitters": False}
     fun = lambda x, *, n: jnp.cumsum(jnp.sin(x) * n)   # noqa: E731
@@ -88,7 +90,7 @@ def test_kernel_jit_compiles_with_the_options():
     np.testing.assert_array_equal(with_options(x, n=3), plain(x, n=3))
     assert with_options.lower(x, n=3).compile().as_text() != plain.lower(x, n=3).compile().as_text()
     # the engine's lane-kernel calls are such programs; the native kernel keeps XLA's defaults
-    assert runner._LANES.__wrapped__ is growth._grow_many.__wrapped__
+    assert runner._LANES.__wrapped__ is growth.grow_lanes.__wrapped__
     assert runner._SHARDED_LANES.__wrapped__ is runner.sharded_grow.__wrapped__
 
 
@@ -97,15 +99,15 @@ def test_engine_calls_the_lane_kernel_with_the_options_and_the_native_kernel_pla
     native-kernel call the plain packed kernel."""
     import jax
 
-    from icr_jax import runner
+    from icr_jax.engine import _runner as runner
 
     obj, c = icr_obj("cup"), icr.Frictional(mu=0.5, edges=4)
     g = icr.random_grasps(obj, c, 4, 2, seed=7)
     jax.clear_caches()
     lanes = icr.compute_icr_batch(obj, g, c, TWS, kernel="lanes")
-    assert (runner._LANES._cache_size(), growth._grow_many._cache_size()) == (1, 0)
+    assert (runner._LANES._cache_size(), growth.grow_lanes._cache_size()) == (1, 0)
     native = icr.compute_icr_batch(obj, g, c, TWS, kernel="native")
-    assert growth._grow_native_packed._cache_size() == 1 and runner._LANES._cache_size() == 1
+    assert growth_native.grow_sequential_packed._cache_size() == 1 and runner._LANES._cache_size() == 1
     np.testing.assert_array_equal(lanes.masks, native.masks)
 
 
@@ -125,7 +127,7 @@ def test_an_unknown_compiler_option_is_named():
     """A JAX whose XLA no longer knows the kernels' option fails with what to do about it."""
     import jax
 
-    from icr_jax import runner
+    from icr_jax.engine import _runner as runner
 
     bad = jax.jit(lambda x: x + 1, compiler_options={"xla_no_such_option_for_this_test": False})
     key = runner.ShapeKey(kernel="lanes", test="primitive", problems=1, zones=1, rows=1, dim=6, queue=1,
@@ -163,9 +165,9 @@ def test_native_kernel_is_one_native_call():
     assert xla_flags.native_loops()
     Wd, nbd, seeds, table, ov, band = _problems("cup", 0.5, 6, 2, 1, np.float64)
     tj = growth.ZoneTable(*(jnp.asarray(x) for x in table))
-    text = growth._grow_native.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
-                                     jnp.bool_(True), queue_capacity=256, key_rows=growth.NATIVE_KEY_ROWS,
-                                     row_chunk=growth.NATIVE_ROW_CHUNK).compile().as_text()
+    text = growth_native.grow_sequential.lower(Wd, nbd, jnp.asarray(seeds), tj, jnp.asarray(ov), jnp.asarray(band),
+                                     jnp.bool_(True), queue_capacity=256, key_rows=growth_native.NATIVE_KEY_ROWS,
+                                     row_chunk=growth_native.NATIVE_ROW_CHUNK).compile().as_text()
     entry = text[text.index("ENTRY"):]
     assert "xla_cpu_small_call" in entry and " while(" not in entry
 
@@ -174,12 +176,12 @@ def test_native_kernel_is_one_native_call():
 def test_sharded_kernel_on_one_device_equals_the_kernel(native):
     """runner.sharded_grow (the kernel every engine uses over several devices; the two-device run
     is in test_sharding.py) on this process's one device: the plain kernel's masks and flags."""
-    from icr_jax.runner import sharded_grow
+    from icr_jax.engine._runner import sharded_grow
     Wd, nbd, seeds, table, ov, band = _problems("cup", 0.5, 6, 2, 1, np.float64)
     got = sharded_grow(Wd, nbd, seeds, table, ov, band, np.bool_(True), devices=1, native=native,
                        test="primitive", lanes=8, Q=512, chunk=8)
     if native:
-        want = growth.grow_native(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(ov), jnp.asarray(band), True,
+        want = growth_native.grow_native(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(ov), jnp.asarray(band), True,
                                   queue_capacity=512)
     else:
         want = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, jnp.asarray(ov), jnp.asarray(band),
@@ -199,7 +201,7 @@ def test_native_equals_lanes(mu, L, seed, dtype):
         for o in (np.zeros_like(ov), ov):
             a = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, jnp.asarray(o), jnp.asarray(band),
                                  test="primitive", lanes=16, queue_capacity=2048, optimistic=optimistic)
-            b = growth.grow_native(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(o), jnp.asarray(band),
+            b = growth_native.grow_native(Wd, nbd, jnp.asarray(seeds), table, jnp.asarray(o), jnp.asarray(band),
                                    optimistic, queue_capacity=2048)
             for x, y in zip(a[:3], b[:3]):
                 np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -213,7 +215,7 @@ def test_native_overflow_matches_lanes():
     z = jnp.zeros_like(jnp.asarray(ov))
     a = growth.grow_many(Wd, nbd, jnp.asarray(seeds), table, None, z, jnp.asarray(band), test="primitive",
                          lanes=16, queue_capacity=12)
-    b = growth.grow_native(Wd, nbd, jnp.asarray(seeds), table, z, jnp.asarray(band), True, queue_capacity=12)
+    b = growth_native.grow_native(Wd, nbd, jnp.asarray(seeds), table, z, jnp.asarray(band), True, queue_capacity=12)
     assert np.asarray(b.overflow).any()
     np.testing.assert_array_equal(np.asarray(a.overflow), np.asarray(b.overflow))
 
@@ -238,7 +240,7 @@ def test_batch_native_on_high_degree_vertices():
     # a UV sphere's poles have 36 neighbours: the native kernel queues them in a loop over
     # blocks of PUSH_BLOCK writes, the last block padded (cup's degree is 8: one unrolled block)
     import trimesh
-    from icr_jax.growth_native import PUSH_BLOCK
+    from icr_jax.kernels._growth_native import PUSH_BLOCK
     obj = icr.from_trimesh(trimesh.creation.uv_sphere(radius=0.05, count=[12, 18]), normals="geometry")
     D = obj.nbr_table.shape[1]
     assert D > PUSH_BLOCK and D % PUSH_BLOCK          # several blocks, and padding in the last
@@ -281,6 +283,6 @@ def test_kernel_option_errors():
     with pytest.raises(InvalidOptionError, match="primitive test"):
         icr.compute_icr_batch(obj, g, explore="all", kernel="native")
     with pytest.raises(InvalidOptionError, match="queue_capacity"):
-        growth.grow_native(jnp.zeros((3, 1, 6)), jnp.zeros((3, 1), jnp.int32), jnp.zeros((1,), jnp.int32),
+        growth_native.grow_native(jnp.zeros((3, 1, 6)), jnp.zeros((3, 1), jnp.int32), jnp.zeros((1,), jnp.int32),
                            zone_table([], 1, 1, 1, np.float64), jnp.zeros((1, 3), jnp.int8), jnp.zeros(1),
                            queue_capacity=0)

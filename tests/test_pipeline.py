@@ -24,12 +24,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import icr_jax as icr
-from icr_jax import gws as gmod
-from icr_jax import zones as zmod
-from icr_jax.inclusion import decide_host, primitive_host
-from icr_jax.tws import epsilon
-from icr_jax.wrenches import wrench_table
-from icr_jax.xla_flags import native_loops
+from icr_jax.grasp import _gws as gmod
+from icr_jax.grasp import _zones as zmod
+from icr_jax.kernels import _zone_table as ztab
+from icr_jax.finish._host import decide_host, primitive_host
+from icr_jax.grasp._tws import epsilon
+from icr_jax.grasp._wrenches import wrench_table
+from icr_jax.engine._xla_flags import native_loops
 
 from conftest import icr_obj
 
@@ -41,7 +42,7 @@ SETTINGS = dict(derandomize=True, deadline=None, database=None, print_blob=True,
 def _reference_zones(gws, eps, N):
     """The zones as the per-pair construction of _incidence places them (an independent check)."""
     fn, zn, slot, fid, count, _ = zmod._incidence(gws, N)
-    Z, R = max(gws.num_columns, 1), zmod.bucket(int(slot.max(initial=0)) + 1)
+    Z, R = max(gws.num_columns, 1), ztab.bucket(int(slot.max(initial=0)) + 1)
     facets = np.full((N, Z, R), -1, np.int32)
     facets[fn, zn, slot] = fid
     return facets, count
@@ -69,8 +70,8 @@ def test_search_zones_equal_the_per_pair_construction(model, L, centre, N):
 
 def test_host_buffer_is_aligned_and_filled():
     for shape, dtype, fill in (((3, 5), np.float32, 2.5), (7, np.int32, -1), ((2, 3, 4), np.int8, 0), (0, np.float64, 1)):
-        a = zmod.host_buffer(shape, dtype, fill)
-        assert a.size == 0 or a.ctypes.data % zmod.HOST_ALIGN == 0   # (an empty one has no data)
+        a = ztab.host_buffer(shape, dtype, fill)
+        assert a.size == 0 or a.ctypes.data % ztab.HOST_ALIGN == 0   # (an empty one has no data)
         assert a.dtype == np.dtype(dtype) and a.shape == ((shape,) if isinstance(shape, int) else shape)
         assert np.all(a == fill) and a.flags.writeable and a.flags.c_contiguous
 
@@ -86,10 +87,10 @@ def test_zone_table_reused_buffers_match_a_fresh_table():
     Z = max(z.capacity[0] for z in zs)
     R = max(z.capacity[1] for z in zs) + 32          # every grasp padded: the partial-copy path
     F = 4 * 4
-    first = zmod.zone_table(zs[:4], F, Z, R, np.float32)
+    first = ztab.zone_table(zs[:4], F, Z, R, np.float32)
     for batch in (zs[1:2], zs[2:5]):
-        fresh = zmod.zone_table(batch, F, Z, R, np.float32)
-        reused = zmod.zone_table(batch, F, Z, R, np.float32, out=first)
+        fresh = ztab.zone_table(batch, F, Z, R, np.float32)
+        reused = ztab.zone_table(batch, F, Z, R, np.float32, out=first)
         assert reused.facets is first.facets           # packed in place
         np.testing.assert_array_equal(reused.facets, fresh.facets)
         np.testing.assert_array_equal(reused.base, fresh.base)
@@ -98,9 +99,9 @@ def test_zone_table_reused_buffers_match_a_fresh_table():
         used = np.append(used[used >= 0], fresh.normals.shape[0] - 1)
         np.testing.assert_array_equal(reused.normals[used], fresh.normals[used])
         np.testing.assert_array_equal(reused.offsets[used], fresh.offsets[used])
-        assert reused.offsets[-1] == zmod.PAD and not reused.normals[-1].any()
+        assert reused.offsets[-1] == ztab.PAD and not reused.normals[-1].any()
     with pytest.raises(icr.InvalidOptionError, match="out"):
-        zmod.zone_table(zs[:1], F, Z, R + 32, np.float32, out=first)
+        ztab.zone_table(zs[:1], F, Z, R + 32, np.float32, out=first)
 
 
 @settings(max_examples=25, **SETTINGS)
@@ -120,7 +121,7 @@ def test_finger_real_decides_as_finger(seed, mu):
         assert Ar.shape[0] == cnt and Ar.shape[1] <= A.shape[1]
         np.testing.assert_array_equal(Ar, A[:cnt, :Ar.shape[1]])
         np.testing.assert_array_equal(er, e[:cnt, :er.shape[1]])
-        assert np.all(e[:cnt, er.shape[1]:] == zmod.PAD)      # nothing real was cut
+        assert np.all(e[:cnt, er.shape[1]:] == ztab.PAD)      # nothing real was cut
         for s in np.append(rng.integers(0, obj.num_points, 12), g[n]):
             for test in ("primitive", "lp"):
                 assert decide_host(test, A, e, W[s], cnt) == decide_host(test, Ar, er, W[s], cnt)
@@ -203,7 +204,7 @@ def test_streamed_batch_equals_compute_icr(kernel):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not native_loops(), reason="the native kernel needs XLA's loop option (icr_jax.xla_flags)")
+@pytest.mark.skipif(not native_loops(), reason="the native kernel needs XLA's loop option (icr_jax.engine._xla_flags)")
 def test_native_schedule_depends_only_on_the_grasps():
     """The calls planned (their shapes and grasps) are the same in two runs; the second compiles
     nothing.  Near the end of the batch the calls are smaller but keep the shape."""
@@ -230,7 +231,7 @@ def test_engine_hands_its_buffers_on_and_keeps_its_pools():
     """A run takes the host buffers the run before gave back (the same arrays, the same
     regions), a failed run leaves the next one right, and the thread pools are kept (lent to
     one run at a time)."""
-    from icr_jax.engine import BufferCache, _Pools
+    from icr_jax.engine._engine import BufferCache, _Pools
 
     obj = icr_obj("cup")
     c = icr.Frictional(mu=0.5, edges=6)

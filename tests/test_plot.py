@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import data, plot
+from icr_jax import data
+from icr_jax.plot import _render as plot
 
 matplotlib = pytest.importorskip("matplotlib")
 from matplotlib.image import imread  # noqa: E402

@@ -8,7 +8,7 @@ import trimesh
 
 import icr_jax as icr
 import reference as ref
-from icr_jax.refinement import AUTO_RESOLUTION, CREASE_ANGLE
+from icr_jax.mesh._refinement import AUTO_RESOLUTION, CREASE_ANGLE
 
 CONTACT = icr.Frictional(0.5, 8)
 
@@ -94,7 +94,7 @@ def test_load_object_resolution_is_the_command_lines_object(tmp_path, cyl8):
     again = icr.refine(plain, AUTO_RESOLUTION * diag, crease_angle=CREASE_ANGLE)
     np.testing.assert_array_equal(auto.points, again.points)
     np.testing.assert_array_equal(auto.normals, again.normals)
-    from icr_jax import cli
+    from icr_jax.cli import _main as cli
     same = quiet(cli.load_model, str(p), resolution="auto")
     np.testing.assert_array_equal(same.normals, auto.normals)
     with pytest.raises(icr.InvalidOptionError):

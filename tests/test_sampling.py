@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import icr_jax as icr
-from icr_jax.gws import separated_from_origin
-from icr_jax.wrenches import wrench_table
+from icr_jax.grasp._gws import separated_from_origin
+from icr_jax.grasp._wrenches import wrench_table
 
 from conftest import icr_obj, model_path
 

@@ -16,13 +16,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import icr_jax as icr
-from icr_jax import icr as core
-from icr_jax import inclusion
-from icr_jax import inclusion_host
-from icr_jax import zones as zmod
-from icr_jax.batch import prepare_batch
-from icr_jax.wrenches import wrench_table
-from icr_jax.xla_flags import kernel_jit
+from icr_jax.kernels import _tables as tables
+from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.finish import _host as inclusion_host
+from icr_jax.grasp import _zones as zmod
+from icr_jax.engine._preparation import prepare_batch
+from icr_jax.grasp._wrenches import wrench_table
+from icr_jax.engine._xla_flags import kernel_jit
 
 from conftest import icr_obj
 
@@ -117,10 +117,10 @@ def _cup_args(mu, dtype, wide=False):
     """Device arrays of _cup_lanes(mu) in ``dtype`` and the host truth.  ``wide``: a band of
     3e4 times float32's (about 0.3, more than the TWS offsets), whatever the dtype."""
     obj, c, preps, zs, cands, truth = _cup_lanes(mu)
-    Wd, _, wscale = core.device_tables(obj, c, dtype)
+    Wd, _, wscale = tables.device_tables(obj, c, dtype)
     A = np.concatenate([z.gather(dtype)[0] for z in zs])
     e = np.concatenate([z.gather(dtype)[1] for z in zs])
-    band = [3e4 * core.decision_band(np.float32, wscale, p.eps) if wide else core.decision_band(dtype, wscale, p.eps)
+    band = [3e4 * tables.decision_band(np.float32, wscale, p.eps) if wide else tables.decision_band(dtype, wscale, p.eps)
             for p in preps]
     band = np.repeat(band, 4)
     return (jnp.asarray(A), jnp.asarray(e), Wd[jnp.asarray(cands)], jnp.asarray(band, dtype)), truth
@@ -170,7 +170,7 @@ def test_interior_point_certificates_match_highs(dtype):
     only cost host time, which no decision test would notice)."""
     obj, c, preps, zs, cands, _ = _cup_lanes(0.8)
     W64 = wrench_table(obj, c)
-    Wd, _, wscale = core.device_tables(obj, c, dtype)
+    Wd, _, wscale = tables.device_tables(obj, c, dtype)
     hard = []
     for j, z in enumerate(zs):
         for n in range(z.facets.shape[0]):
@@ -196,7 +196,7 @@ def test_interior_point_certificates_match_highs(dtype):
         real = e[zi] > -1e29
         G[i, :, :real.sum()] = Gz[:, real]
         value[i] = inclusion.lp_value(Gz[:, real].T)
-        band[i] = core.decision_band(dtype, wscale, preps[f // 4].eps)
+        band[i] = tables.decision_band(dtype, wscale, preps[f // 4].eps)
     thr = inclusion.LP_THRESHOLD
     ok, fail = jax.jit(inclusion.lp_interior_point)(jnp.asarray(G, dtype), jnp.asarray(thr - band, dtype),
                                                     jnp.asarray(thr + band, dtype))

@@ -8,8 +8,10 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-from icr_jax import analysis, kernels, plot
-from icr_jax.wrenches import primitive_wrenches, wrench_table
+from icr_jax import analysis
+from icr_jax.kernels import _functional as kernels
+from icr_jax.plot import _render as plot
+from icr_jax.grasp._wrenches import primitive_wrenches, wrench_table
 
 from conftest import icr_obj, model_path
 

@@ -26,7 +26,9 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import cli, data, sweep
+from icr_jax.cli import _main as cli
+from icr_jax import data
+from icr_jax.sweep import _driver as sweep
 from icr_jax.errors import SweepError
 
 # the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
@@ -167,7 +169,7 @@ def test_chunks_computed_at_once_give_the_same_bytes(reference):
 def test_chunk_arrived_waits_for_a_late_file_then_gives_up(tmp_path):
     """The driver's check of a file a worker wrote: retried (the folder listed between tries)
     until it passes, False once the wait is over."""
-    from icr_jax.sweep_files import chunk_arrived
+    from icr_jax.sweep._files import chunk_arrived
     late = iter([False, False, True])
     assert chunk_arrived(lambda g, k: next(late), str(tmp_path), 0, 0, wait_s=5.0)
     tries = []
@@ -452,8 +454,8 @@ def test_screen_changes_no_grasp(mu):
     assert np.array_equal(g1, g2)
     assert [h.insphere_radius for h in h1] == [h.insphere_radius for h in h2]
     # and the screen is not idle: most candidates it sees are not force closure, it proves many
-    from icr_jax.gws import separated_from_origin
-    from icr_jax.wrenches import wrench_table
+    from icr_jax.grasp._gws import separated_from_origin
+    from icr_jax.grasp._wrenches import wrench_table
     W = wrench_table(cup, c)
     cands = np.stack([np.random.default_rng(0).choice(cup.num_points, 4, replace=False) for _ in range(200)])
     assert separated_from_origin(W[cands].reshape(200, -1, W.shape[2])).sum() > 50

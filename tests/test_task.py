@@ -14,8 +14,8 @@ from scipy.spatial import ConvexHull  # noqa: E402
 
 import icr_jax as icr  # noqa: E402
 from icr_jax.errors import InvalidTaskError  # noqa: E402
-from icr_jax.task import best_containing_grasp, hull_vertices  # noqa: E402
-from icr_jax.tws import epsilon  # noqa: E402
+from icr_jax.grasp._task import best_containing_grasp, hull_vertices  # noqa: E402
+from icr_jax.grasp._tws import epsilon  # noqa: E402
 
 from conftest import model_path  # noqa: E402
 

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax import zones as zmod
-from icr_jax.batch import prepare_batch
+from icr_jax.grasp import _zones as zmod
+from icr_jax.kernels import _zone_table as ztab
+from icr_jax.engine._preparation import prepare_batch
 
 from conftest import icr_obj
 
@@ -35,7 +36,7 @@ def test_search_zones_gather_on_demand():
         assert z.capacity == (Z, R) and A.dtype == e.dtype == np.float64
         pad = z.facets < 0
         assert pad.any() and (~pad).any()
-        assert np.all(e[pad] == zmod.PAD) and np.all(A[pad] == 0.0)
+        assert np.all(e[pad] == ztab.PAD) and np.all(A[pad] == 0.0)
         np.testing.assert_array_equal(A[~pad], z.normals[z.facets[~pad]])
         np.testing.assert_array_equal(e[~pad], z.offsets[z.facets[~pad]])
         np.testing.assert_array_equal(z.offsets, p.eps)
@@ -71,7 +72,7 @@ def test_search_zones_gather_on_demand():
 
 def test_plan_capacities_merges_only_upwards():
     """Every grasp runs at a capacity >= its own; rare small buckets merge up; compiled shapes are preferred."""
-    from icr_jax.schedule import plan_capacities
+    from icr_jax.engine._schedule import plan_capacities
 
     groups = {(9, 256): [1, 2], (9, 384): list(range(10, 400)), (9, 512): [5, 6], (7, 96): [0]}
     for compiled in (lambda z, r: False, lambda z, r: r == 384, lambda z, r: True):
@@ -111,10 +112,10 @@ def test_min_zone_rows_same_regions_one_shape():
     sizes = sorted(zmod.rows_needed(x) for x in h)
     cut = sizes[len(sizes) // 2]
     r_min = -(-cut // 32) * 32
-    assert r_min < zmod.bucket(cut)   # not vacuous: the grasps at the cut are trimmed
+    assert r_min < ztab.bucket(cut)   # not vacuous: the grasps at the cut are trimmed
     masks, used = rows_run(cut)
     np.testing.assert_array_equal(plain.masks, masks)
-    assert used <= {r_min} | {zmod.bucket(n) for n in sizes if n > r_min}
+    assert used <= {r_min} | {ztab.bucket(n) for n in sizes if n > r_min}
     for bad in (0, -3, 2.5, True):
         with pytest.raises(icr.InvalidOptionError, match="min_zone_rows"):
             icr.compute_icr_batch(obj, g, contact=c, tws=TWS, min_zone_rows=bad)
@@ -124,7 +125,7 @@ def test_small_groups_on_big_meshes_run_unpadded():
     """A capacity group smaller than batch_size runs at the next power of two of its size where
     padding would carry large (problems x vertices) arrays (the engine's calls on a 100k-vertex
     mesh: test_big.py)."""
-    from icr_jax import schedule as smod
+    from icr_jax.engine import _schedule as smod
 
     assert smod.group_batch_size(3, 64, 4, 2911) == 64             # 64 * 4 * 2912 entries: padded
     assert smod.group_batch_size(3, 64, 4, 186303) == 4            # a 186k-vertex mesh: 4 grasps

@@ -46,6 +46,6 @@ def cup(center: Optional[Union[str, np.ndarray]] = "mass"):
       center: torque origin, as for :func:`icr_jax.load_object`: ``"mass"`` (default, as in the
         paper), ``"centroid"``, ``None``/``"file"`` (the file's origin, as icrcpp) or a point.
     """
-    from ..mesh import load_object
+    from icr_jax.mesh import load_object
 
     return load_object(path("cup.obj"), center=center)
