@@ -29,8 +29,8 @@ _EXPORTS = {
               "DiscreteTWS", "ows_tws", "minkowski_tws", "grasp_wrench_space", "GraspWrenchSpace", "random_grasps",
               "best_grasp"),
     "api": ("compute_icr", "compute_icr_batch"),
-    "result": ("ICRResult", "Status", "BatchResult"),
-    "errors": ("ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError",
+    "result": ("ICRResult", "BatchResult"),
+    "errors": ("Status", "ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError",
                "InvalidTaskError", "InvalidOptionError", "NotForceClosureError",
                "TWSNotContainedError", "HullError", "CapacityError", "SweepError"),
 }
@@ -47,8 +47,8 @@ if _TYPE_CHECKING:   # what static tools (type checkers, editors) see; the same 
                         InsphereTWS, DiscreteTWS, ows_tws, minkowski_tws, grasp_wrench_space, GraspWrenchSpace,
                         random_grasps, best_grasp)
     from .api import compute_icr, compute_icr_batch  # noqa: F401
-    from .result import ICRResult, Status, BatchResult  # noqa: F401
-    from .errors import (ICRError, InvalidMeshError, InvalidGraspError, InvalidContactError,  # noqa: F401
+    from .result import ICRResult, BatchResult  # noqa: F401
+    from .errors import (Status, ICRError, InvalidMeshError, InvalidGraspError, InvalidContactError,  # noqa: F401
                          InvalidTaskError, InvalidOptionError, NotForceClosureError, TWSNotContainedError,
                          HullError, CapacityError, SweepError)
 

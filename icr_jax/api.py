@@ -11,7 +11,7 @@ from typing import Optional
 
 from icr_jax.grasp._contact import ContactModel
 from icr_jax.engine._engine import EngineCache, engine_for
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 from icr_jax.engine._method import Method
 from icr_jax.engine._preparation import check_object
 from icr_jax.errors import InvalidMeshError

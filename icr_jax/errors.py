@@ -2,17 +2,32 @@
 
 Every error a public function raises on bad input is an :class:`ICRError` (a
 ``ValueError``), so ``except icr.ICRError`` catches all of them.  Batch functions
-never raise for a single grasp: they report a :class:`~icr_jax.result.Status`
+never raise for a single grasp: they report a :class:`Status`
 per grasp instead (diffrax style), and ``throw=True`` turns a bad status into
 the matching error for eager use.
 """
 from __future__ import annotations
 
+import enum
 import math
 import numbers
 from typing import Optional
 
 import numpy as np
+
+
+class Status(enum.IntEnum):
+    """Outcome of one grasp (batch mode reports these instead of raising)."""
+
+    OK = 0
+    NOT_FORCE_CLOSURE = 1
+    HULL_FAILED = 2
+    TWS_NOT_CONTAINED = 3
+    INVALID_GRASP = 4
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
 
 
 class ICRError(ValueError):
@@ -134,9 +149,8 @@ def check_bool(name: str, value, error: type = None) -> bool:
 
 def error_for(status, message: str, insphere_radius: float = float("nan"), worst_facet: int = -1,
               violation: float = float("nan")) -> ICRError:
-    """The ICRError subclass that reports a non-OK :class:`~icr_jax.result.Status` (the one
+    """The ICRError subclass that reports a non-OK :class:`Status` (the one
     rule for every caller); the other arguments fill in its attributes where they are known."""
-    from icr_jax.result import Status
 
     status = Status(int(status))
     if status == Status.NOT_FORCE_CLOSURE:

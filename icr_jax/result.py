@@ -20,22 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from icr_jax.analysis import region_areas, region_radii, region_resolved
+from icr_jax.errors import Status
 
 __all__ = ["Status", "ICRResult", "BatchResult", "conditions", "describe_contact"]
-
-
-class Status(enum.IntEnum):
-    """Outcome of one grasp (batch mode reports these instead of raising)."""
-
-    OK = 0
-    NOT_FORCE_CLOSURE = 1
-    HULL_FAILED = 2
-    TWS_NOT_CONTAINED = 3
-    INVALID_GRASP = 4
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
 
 
 def _regions_of(masks: np.ndarray) -> tuple:

@@ -210,7 +210,6 @@ def test_zone_table_gives_the_dense_zones_growth(cup):
     (F, Z, R, K) zones, including padding problems and the overrides."""
     import jax.numpy as jnp
     from icr_jax.kernels import _growth as growth
-    from icr_jax.grasp import _zones as zmod
     from icr_jax.kernels._tables import decision_band
     preps, Wd, nbd, wscale, Z, R = _problems(cup, 5, 3)
     N, S = 4, cup.num_points
@@ -256,7 +255,6 @@ def test_table_rows_bound_is_the_zone_row_count(n_fingers, edges):
 
 
 def test_zone_table_rejects_zones_that_do_not_fit(cup):
-    from icr_jax.grasp import _zones as zmod
     preps, *_, Z, R = _problems(cup, 2, 4)
     with pytest.raises(icr.CapacityError, match="do not fit"):
         ztab.zone_table([p.zones for p in preps], 4, Z, R, np.float32)      # 8 problems into 4

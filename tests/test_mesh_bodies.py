@@ -19,7 +19,7 @@ import trimesh
 import icr_jax as icr
 from icr_jax.mesh import _normals as nmod
 from icr_jax.mesh import _welding as welding
-from icr_jax.mesh._load import MeshWarning
+from icr_jax.mesh._object import MeshWarning
 
 STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attr", "<u2")])
 

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 import icr_jax as icr
 from icr_jax import data
 from icr_jax.mesh import _welding as welding
-from icr_jax.mesh._load import MeshWarning
+from icr_jax.mesh._object import MeshWarning
 
 import reference as ref
 

@@ -18,7 +18,7 @@ from icr_jax.grasp._contact import ContactModel
 from icr_jax.errors import HullError, InvalidGraspError, InvalidMeshError, InvalidOptionError, check_int
 from icr_jax.grasp._gws import grasp_wrench_space
 from icr_jax.grasp._prepare import PreparedGrasp, check_grasp, check_options, hull_failed, prepare_grasp
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 from icr_jax.result import Status
 from icr_jax.grasp._tws import TaskWrenchSpace
 from icr_jax.grasp._wrenches import wrench_table

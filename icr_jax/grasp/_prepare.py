@@ -17,7 +17,7 @@ from icr_jax.errors import (HullError, InvalidContactError, InvalidGraspError, I
                      InvalidTaskError, error_for)
 from icr_jax.grasp._gws import GraspWrenchSpace, grasp_wrench_space
 from icr_jax.kernels._decision import TESTS
-from icr_jax.mesh._load import GraspObject, vertex_ids
+from icr_jax.mesh._object import GraspObject, vertex_ids
 from icr_jax.result import Status
 from icr_jax.grasp._tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace, epsilon, radius
 from icr_jax.grasp._zones import SearchZones, search_zones

@@ -21,7 +21,7 @@ from icr_jax.grasp._contact import ContactModel
 from icr_jax.errors import HullError, ICRError, InvalidGraspError, InvalidOptionError, check_int, real_number
 from icr_jax.grasp._gws import grasp_wrench_space, separated_from_origin
 from icr_jax.grasp._prepare import check_contact, check_grasp, check_options, default_contact
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 from icr_jax.engine._preparation import host_threads
 from icr_jax.grasp._tws import TaskWrenchSpace, epsilon
 from icr_jax.grasp._wrenches import wrench_table
@@ -142,7 +142,7 @@ def random_grasps(obj: GraspObject, contact: Optional[ContactModel] = None, n_fi
 
 
 def _check_among(obj, among, n_fingers) -> np.ndarray:
-    from icr_jax.mesh._load import vertex_ids
+    from icr_jax.mesh._object import vertex_ids
 
     ids = np.unique(vertex_ids(among, obj.num_points, "candidate vertex id").reshape(-1))
     ids = ids[obj.graspable[ids]]                        # never a finger on an internal body

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from icr_jax.errors import InvalidTaskError, check_int
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 from icr_jax.grasp._tws import DiscreteTWS
 
 __all__ = ["ows_tws", "minkowski_tws", "hull_vertices", "best_containing_grasp", "AUTO_HULL_LIMIT",

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from icr_jax.grasp._contact import ContactModel
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 
 __all__ = ["rotations", "primitive_wrenches", "wrench_table"]
 

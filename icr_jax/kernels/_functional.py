@@ -41,7 +41,7 @@ from icr_jax.grasp._prepare import check_grasp, check_options, default_contact, 
 from icr_jax.result import conditions
 from icr_jax.kernels._tables import decision_band, device_tables, float_dtype
 from icr_jax.finish._certify import resolve_on_host
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 from icr_jax.engine._preparation import check_grasps
 from icr_jax.result import Status, seconds
 from icr_jax.grasp._tws import TaskWrenchSpace

@@ -6,8 +6,8 @@ Modules: ``_formats`` (reading files), ``_welding`` (one vertex per position), `
 :class:`GraspObject` and the loaders), ``_refinement`` (subdivision, smooth and flat surface
 models, grasp sites), ``_planar`` (2-D objects).
 """
-from icr_jax.mesh._load import (GraspObject, MeshWarning, edge_graph, from_arrays, from_trimesh, load_object,
-                                neighbor_table, vertex_ids)
+from icr_jax.mesh._object import GraspObject, MeshWarning, edge_graph, neighbor_table, vertex_ids
+from icr_jax.mesh._load import from_arrays, from_trimesh, load_object
 from icr_jax.mesh._planar import ellipse, planar_object
 from icr_jax.mesh._refinement import AUTO_RESOLUTION, CREASE_ANGLE, SURFACES, refine
 

@@ -17,7 +17,7 @@ from typing import Optional, Union
 import numpy as np
 
 from icr_jax.errors import InvalidMeshError, check_int, real_number
-from icr_jax.mesh._load import GraspObject, _build
+from icr_jax.mesh._object import GraspObject, build
 
 __all__ = ["planar_object", "ellipse", "polygon_centroid"]
 
@@ -61,9 +61,9 @@ def planar_object(points: np.ndarray, inward_normals: np.ndarray,
             raise InvalidMeshError("non-finite polygon coordinates")
         center = polygon_centroid(p)
     if center is not None and not isinstance(center, str):
-        # a tuple, not an array: mesh._build compares ``center == "mass"`` (ambiguous for arrays)
+        # a tuple, not an array: mesh.build compares ``center == "mass"`` (ambiguous for arrays)
         center = tuple(float(x) for x in np.asarray(center, dtype=np.float64).reshape(-1))
-    obj = _build(p, n, faces, center, name)
+    obj = build(p, n, faces, center, name)
     if mass:
         obj = dataclasses.replace(obj, origin_kind="mass")
     return obj

@@ -47,6 +47,7 @@ from typing import NamedTuple, Optional, Union
 import numpy as np
 
 from icr_jax.errors import InvalidMeshError, InvalidOptionError
+from icr_jax.mesh._object import GraspObject, build
 
 __all__ = ["refine", "resolve_resolution", "SURFACES", "CREASE_ANGLE", "AUTO_RESOLUTION"]
 
@@ -235,8 +236,6 @@ def _flat_normals(P, F, N0, N_mid):
 
 
 def _check_refine_args(obj, max_edge, surface, crease_angle):
-    from icr_jax.mesh._load import GraspObject
-
     if not isinstance(obj, GraspObject) or obj.dim != 3:
         raise InvalidMeshError("refine needs a 3-D GraspObject (icr.load_object)")
     if not (isinstance(max_edge, (int, float, np.floating, np.integer)) and not isinstance(max_edge, bool)
@@ -268,8 +267,6 @@ def refine(obj, max_edge: float, surface: str = "smooth", crease_angle: float = 
       ``surface``, ``crease_angle``, ``original_vertices``, ``sites`` and ``added_vertices``;
       ``sites`` holds the grasp sites (module docstring).
     """
-    from icr_jax.mesh._load import _build
-
     _check_refine_args(obj, max_edge, surface, crease_angle)
     P0, N0, F0 = obj.file_points(), obj.normals, np.asarray(obj.faces, np.int64)
     S = len(P0)
@@ -289,7 +286,7 @@ def refine(obj, max_edge: float, surface: str = "smooth", crease_angle: float = 
     info = dict(obj.info, changes=list(obj.info.get("changes", [])),
                 refined={"max_edge": float(max_edge), "surface": surface, "crease_angle": float(crease_angle),
                          "original_vertices": S, "sites": int(len(sites)), "added_vertices": int(len(P) - S)})
-    out = _build(P, N, F, obj.origin.copy(), obj.name, file_map=obj.file_map,
+    out = build(P, N, F, obj.origin.copy(), obj.name, file_map=obj.file_map,
                  file_ids=np.concatenate([obj.file_ids, np.full(len(P) - S, -1, np.int64)]), info=info)
     out.info["center"] = obj.origin_kind
     return dataclasses.replace(out, origin_kind=obj.origin_kind, sites=sites)

@@ -27,7 +27,7 @@ from typing import Iterator, Optional
 
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed, get_worker
 
-from icr_jax.sweep._driver import ChunkRunner
+from icr_jax.sweep._chunks import ChunkRunner
 from icr_jax.errors import SweepError
 from icr_jax.sweep._files import HEADER, atomic_write, chunk_name, read_json, sweep_id
 

@@ -18,7 +18,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from icr_jax.errors import InvalidOptionError, SweepError
-from icr_jax.mesh._load import GraspObject
+from icr_jax.mesh._object import GraspObject
 from icr_jax.result import Status
 
 FORMAT = "icr-jax-sweep/2"
