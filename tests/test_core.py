@@ -7,6 +7,7 @@ import trimesh
 
 import icr_jax as icr
 from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.finish import _host as fhost
 from icr_jax.grasp import _zones as zmod
 from icr_jax.grasp._wrenches import rotations
 
@@ -219,7 +220,7 @@ def test_zones_contain_their_vertex_and_pad_harmlessly():
         assert np.all(z.e[n][z.facets[n] < 0] == zmod.PAD)
     # the seed itself passes all of its finger's zones (its own column is their vertex)
     for n in range(4):
-        ok, _ = inclusion.decide_host("primitive", z.A[n], z.e[n], W[g[n]], int(z.count[n]))
+        ok, _ = fhost.decide_host("primitive", z.A[n], z.e[n], W[g[n]], int(z.count[n]))
         assert ok
 
 
@@ -289,12 +290,12 @@ def test_lp_certificates_agree_with_highs():
         e = rng.normal(scale=0.5, size=(1, R)) - 0.3
         W = rng.normal(scale=0.5, size=(M, K))
         G = A[0] @ W.T + e[0][:, None]
-        truth = inclusion.lp_value(G) <= inclusion.LP_THRESHOLD
+        truth = fhost.lp_value(G) <= inclusion.LP_THRESHOLD
         p, d = decide_lp(jnp.asarray(A), jnp.asarray(e), jnp.asarray(W[None]), 1e-12)
         if bool(d[0]):
             decided += 1
             agree += bool(p[0]) == truth
-        host, _ = inclusion.decide_host("lp", A, e, W, 1)
+        host, _ = fhost.decide_host("lp", A, e, W, 1)
         assert host == truth
     assert agree == decided and decided > 20
 

@@ -27,6 +27,7 @@ from hypothesis import strategies as st
 from icr_jax.kernels import _growth as growth
 from icr_jax.kernels import _growth_native as growth_native
 from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.finish import _host as fhost
 from icr_jax.kernels._zone_table import PAD, zone_table
 from icr_jax.grasp._zones import SearchZones
 
@@ -103,9 +104,9 @@ def _graphs():
 def _host(zones: SearchZones, W) -> np.ndarray:
     """(S,) decide_host's decisions, checked equal to primitive_host's and to the plain loops."""
     A, e = zones.gather(np.float64)                                   # (1, Z, R, K), (1, Z, R)
-    host = np.array([inclusion.decide_host("primitive", A[0], e[0], w, int(zones.count[0]))[0] for w in W])
+    host = np.array([fhost.decide_host("primitive", A[0], e[0], w, int(zones.count[0]))[0] for w in W])
     ids, starts = zones.finger_ids(0)
-    host2 = np.array([inclusion.primitive_host(zones.normals, zones.offsets, ids, starts, w) for w in W])
+    host2 = np.array([fhost.primitive_host(zones.normals, zones.offsets, ids, starts, w) for w in W])
     np.testing.assert_array_equal(host, _plain(zones, W))
     np.testing.assert_array_equal(host2, host)
     return host

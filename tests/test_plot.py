@@ -84,7 +84,7 @@ def test_default_views_face_the_regions(cup, cup_result):
     views = plot.region_views(cup, cup_result.regions)
     assert len(views) == 4
     for (label, (elev, azim)), r in zip(views, cup_result.regions):
-        d = plot._view_dir(elev, azim)
+        d = plot.view_dir(elev, azim)
         assert (cup.normals[r] @ d < 0).mean() > 0.9, label     # the camera is on the side the region faces
 
 

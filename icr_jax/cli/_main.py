@@ -32,7 +32,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from icr_jax.cli._report import _out, print_summary, with_file_ids, write_json
+from icr_jax.cli._report import say, print_summary, with_file_ids, write_json
 
 __all__ = ["main", "build_parser", "default_commands", "Command", "COMMAND_MODULES", "CLIError",
            "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
@@ -76,7 +76,7 @@ def default_commands() -> tuple:
 
 # ----------------------------------------------------------------------------- value types
 
-def _number(kind: str, lo: Optional[float] = None, hi: Optional[float] = None, lo_open: bool = False):
+def number_type(kind: str, lo: Optional[float] = None, hi: Optional[float] = None, lo_open: bool = False):
     def parse(text: str):
         try:
             v = int(text) if kind == "int" else float(text)
@@ -138,7 +138,7 @@ def _resolution(text: str):
     t = text.strip().lower()
     if t in ("auto", "none"):
         return t
-    return _number("float", 0.0, lo_open=True)(text)
+    return number_type("float", 0.0, lo_open=True)(text)
 
 
 def add_resolution_arguments(p: argparse.ArgumentParser) -> None:
@@ -155,7 +155,7 @@ def add_resolution_arguments(p: argparse.ArgumentParser) -> None:
                    help="normals of the vertices refining adds: 'smooth' = blended from the original faces' "
                         "corner normals, creases kept sharp; 'flat' = each face's own normal "
                         "(default: %(default)s)")
-    g.add_argument("--crease-angle", type=_number("float", 0.0, 180.0), default=CREASE_ANGLE, metavar="DEG",
+    g.add_argument("--crease-angle", type=number_type("float", 0.0, 180.0), default=CREASE_ANGLE, metavar="DEG",
                    dest="crease_angle",
                    help="with --surface smooth: an edge whose two faces' normals differ by more than DEG "
                         "degrees stays sharp (default: %(default)s)")
@@ -166,7 +166,7 @@ def _point(text: str):
     parts = text.split(",")
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"a contact point is X,Y,Z (three numbers), got {text!r}")
-    return tuple(_number("float")(t) for t in parts)
+    return tuple(number_type("float")(t) for t in parts)
 
 
 def add_contact_arguments(p: argparse.ArgumentParser) -> None:
@@ -176,14 +176,14 @@ def add_contact_arguments(p: argparse.ArgumentParser) -> None:
                    help="'frictional': point contact with Coulomb friction; 'frictionless': normal force "
                         "only (needs at least 7 fingers for force closure in 3-D); 'soft': frictional plus "
                         "torsion about the normal (default: %(default)s)")
-    g.add_argument("--mu", type=_number("float", 0.0), default=0.5, metavar="MU",
+    g.add_argument("--mu", type=number_type("float", 0.0), default=0.5, metavar="MU",
                    help="friction coefficient, >= 0 (frictional and soft; default: %(default)s)")
-    g.add_argument("--edges", type=_number("int", 3), default=8, metavar="L",
+    g.add_argument("--edges", type=number_type("int", 3), default=8, metavar="L",
                    help="number of edges L of the linearised friction cone, >= 3 (default: %(default)s)")
-    g.add_argument("--mu-t", type=_number("float", 0.0), default=0.5, metavar="MU_T", dest="mu_t",
+    g.add_argument("--mu-t", type=number_type("float", 0.0), default=0.5, metavar="MU_T", dest="mu_t",
                    help="torsional friction coefficient of the soft finger: the two torsion columns carry "
                         "+-MU_T x force about the normal (soft only; default: %(default)s)")
-    g.add_argument("--force", type=_number("float", 0.0, lo_open=True), default=1.0, metavar="F",
+    g.add_argument("--force", type=number_type("float", 0.0, lo_open=True), default=1.0, metavar="F",
                    help="magnitude F of every cone column, > 0 (default: %(default)s)")
     g.add_argument("--no-centre-wrench", dest="centre_wrench", action="store_false",
                    help="drop the centre column (0, 0, F) that precedes the L cone edges (kept by default, "
@@ -196,9 +196,9 @@ def add_tws_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--tws", choices=("insphere", "sphere"), default="insphere",
                    help="'insphere': a ball of SCALE x the grasp's own GWS insphere radius (the paper's "
                         "Table I); 'sphere': a ball of absolute radius RADIUS (default: %(default)s)")
-    g.add_argument("--radius", type=_number("float", 0.0), default=1e-3, metavar="RADIUS",
+    g.add_argument("--radius", type=number_type("float", 0.0), default=1e-3, metavar="RADIUS",
                    help="ball radius for --tws sphere, >= 0 (default: %(default)s, as icrcpp's example)")
-    g.add_argument("--scale", type=_number("float", 0.0, 1.0), default=0.75, metavar="SCALE",
+    g.add_argument("--scale", type=number_type("float", 0.0, 1.0), default=0.75, metavar="SCALE",
                    help="fraction of the insphere radius for --tws insphere, in [0, 1] (default: %(default)s)")
 
 
@@ -232,7 +232,7 @@ def add_output_arguments(p: argparse.ArgumentParser, json_required: bool = False
     g.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
                    help="camera views for --png: 'regions' (one per finger, facing its region) or "
                         "comma-separated names: front, back, side, left, top, bottom, iso (default: %(default)s)")
-    g.add_argument("--dpi", type=_number("int", 20, 1000), default=110,
+    g.add_argument("--dpi", type=number_type("int", 20, 1000), default=110,
                    help="PNG resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
     g.add_argument("--title", default=None, help="PNG title (default: model, contact, TWS, test, ICR points)")
     g.add_argument("-q", "--quiet", action="store_true",
@@ -311,12 +311,12 @@ def _configure_compute(p: argparse.ArgumentParser) -> None:
     g.add_argument("--points", type=_point, nargs="+", metavar="X,Y,Z",
                    help="one contact point per finger, in the mesh's units and file coordinates; each is "
                         "snapped to the nearest vertex at the resolution used (the distance is printed)")
-    g.add_argument("--fingers", type=_number("int", 1), default=4, metavar="N",
+    g.add_argument("--fingers", type=number_type("int", 1), default=4, metavar="N",
                    help="fingers of a drawn grasp (default: %(default)s)")
-    g.add_argument("--seed", type=_number("int", 0), default=0,
+    g.add_argument("--seed", type=number_type("int", 0), default=0,
                    help="seed of the drawn grasp: the same seed gives the same grasp at every resolution "
                         "(default: %(default)s)")
-    g.add_argument("--best", type=_number("int", 1), default=1, metavar="K",
+    g.add_argument("--best", type=number_type("int", 1), default=1, metavar="K",
                    help="draw K force-closure grasps and keep the most forgiving one (the largest smallest "
                         "region radius; ties: the earliest draw) (default: %(default)s, a random grasp)")
     add_ids_argument(g)
@@ -387,10 +387,10 @@ def _run_compute(args: argparse.Namespace) -> int:
     resolution = args.resolution or ("none" if is_bundled(args.model) else "auto")
     obj = load_model(args.model, args.center, args.normals, resolution, args.surface, args.crease_angle)
     if refinement_line(obj):
-        _out(args, refinement_line(obj))
+        say(args, refinement_line(obj))
     grasp, how, res = _choose_grasp(args, obj, contact, tws)
     if how:
-        _out(args, how)
+        say(args, how)
     try:
         if res is None:
             res = compute_icr(obj, grasp, contact=contact, tws=tws, test=args.test, explore=args.explore)
@@ -403,10 +403,10 @@ def _run_compute(args: argparse.Namespace) -> int:
     print_summary(args, obj, payload)
     if args.json:
         write_json(args.json, payload)
-        _out(args, f"wrote {args.json}")
+        say(args, f"wrote {args.json}")
     if args.png:
         _render(obj, res, args.png, views, args.dpi, args.title)
-        _out(args, f"wrote {args.png}")
+        say(args, f"wrote {args.png}")
     return 0
 
 
@@ -441,7 +441,7 @@ def _configure_render(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
                    help="'regions' (one view per finger, facing its region) or comma-separated camera "
                         "views: front, back, side, left, top, bottom, iso (default: %(default)s)")
-    p.add_argument("--dpi", type=_number("int", 20, 1000), default=110,
+    p.add_argument("--dpi", type=number_type("int", 20, 1000), default=110,
                    help="resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
     p.add_argument("--title", default=None, help="title (default: model, contact, TWS, test, ICR points)")
     p.add_argument("--normals", choices=("auto", "file", "geometry"), default=None,
@@ -484,7 +484,7 @@ def _run_render(args: argparse.Namespace) -> int:
     if grasp is not None and len(grasp) != len(payload["regions"]):
         raise CLIError(f"{args.result}: {len(payload['regions'])} regions but a grasp of {len(grasp)} ids")
     _render(obj, payload, args.png, views, args.dpi, args.title)
-    _out(args, f"wrote {args.png}")
+    say(args, f"wrote {args.png}")
     return 0
 
 

@@ -23,7 +23,7 @@ def write_json(path: str, payload: dict) -> None:
     os.replace(tmp, path)
 
 
-def _out(args, text: str = "") -> None:
+def say(args, text: str = "") -> None:
     if not getattr(args, "quiet", False):
         print(text)
 
@@ -77,13 +77,13 @@ def print_summary(args, obj, payload: dict) -> None:
     c = payload.get("conditions", {})
     o = c.get("origin_point")
     origin = c.get("origin", "?") + (f" ({', '.join(f'{x:.4g}' for x in o)} in file coordinates)" if o else "")
-    _out(args, f"{c.get('model', obj.name)}: {obj.num_points} vertices, {len(obj.faces)} faces; "
+    say(args, f"{c.get('model', obj.name)}: {obj.num_points} vertices, {len(obj.faces)} faces; "
                f"torque origin {origin}; lambda = {c.get('lambda', obj.lam):.6g}")
-    _out(args, f"contact {_describe_contact(c.get('contact', {}))}; TWS "
+    say(args, f"contact {_describe_contact(c.get('contact', {}))}; TWS "
                f"{_describe_tws(c.get('tws', {}), payload.get('tws_radius'))}; test {c.get('test')}, "
                f"explore {c.get('explore')}, {c.get('dtype')}")
     ir = payload.get("insphere_radius")
-    _out(args, f"GWS: {payload.get('num_facets')} facets, insphere radius "
+    say(args, f"GWS: {payload.get('num_facets')} facets, insphere radius "
                f"{ir:.6g} ({payload.get('qhull_options')})" if ir is not None else "GWS: none")
     grasp = c.get("grasp", [])
     from icr_jax.analysis import display_units
@@ -91,13 +91,13 @@ def print_summary(args, obj, payload: dict) -> None:
     unit, k = display_units(obj)
     for n, r in enumerate(payload["regions"]):
         seed = grasp[n] if n < len(grasp) else "?"
-        _out(args, _finger_line(n, seed, len(r), payload, unit, k))
-        _out(args, _ids_text(r))
+        say(args, _finger_line(n, seed, len(r), payload, unit, k))
+        say(args, _ids_text(r))
     t = payload.get("timing_s", {})
     extra = ""
     if payload.get("host_decisions"):
         extra = f"; {payload['host_decisions']} re-decided on the host, {payload.get('lp_solves', 0)} LP solves"
-    _out(args, f"{payload.get('num_points')} ICR points in {t.get('total', float('nan')):.3f} s "
+    say(args, f"{payload.get('num_points')} ICR points in {t.get('total', float('nan')):.3f} s "
                f"(hull {t.get('hull', 0):.3f} s, kernel {t.get('kernel', 0):.3f} s incl. compile, "
                f"host {t.get('host', 0):.3f} s){extra}")
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from icr_jax.cli._main import (HOST_DEVICE_FLAG, CLIError, _number, _out, add_model_arguments, enable_x64_if, load_model,
+from icr_jax.cli._main import (HOST_DEVICE_FLAG, CLIError, number_type, say, add_model_arguments, enable_x64_if, load_model,
                   Command, split_host_cpu)
 from icr_jax.engine._method import DEFAULT_BATCH_SIZE
 
@@ -24,7 +24,7 @@ __all__ = []
 def _dask_arguments(p: argparse.ArgumentParser) -> None:
     d = p.add_argument_group("Dask (pip install 'icr-jax[cluster]')")
     x = d.add_mutually_exclusive_group()
-    x.add_argument("--workers", type=_number("int", 1), default=None, metavar="N",
+    x.add_argument("--workers", type=number_type("int", 1), default=None, metavar="N",
                    help="run the chunks on a dask LocalCluster of N single-threaded worker processes")
     x.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the chunks on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
@@ -40,22 +40,22 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="output folder: header.json (the arguments), chunk-GG-KKKKKK.json (grasps and "
                         "results of chunk K of contact model G, written atomically), summary.json; "
                         "timing-*.json hold the seconds spent and are not part of the result")
-    g.add_argument("--count", type=_number("int", 1), required=True, metavar="N",
+    g.add_argument("--count", type=number_type("int", 1), required=True, metavar="N",
                    help="random force-closure grasps per contact model")
-    g.add_argument("--fingers", type=_number("int", 1), default=4, metavar="K",
+    g.add_argument("--fingers", type=number_type("int", 1), default=4, metavar="K",
                    help="fingers per grasp (default: %(default)s)")
-    g.add_argument("--seed", type=_number("int", 0), default=0, metavar="S",
+    g.add_argument("--seed", type=number_type("int", 0), default=0, metavar="S",
                    help="the sweep's seed; chunk k of a contact model draws from a seed derived from (S, "
                         "contact model, k) (default: %(default)s)")
-    g.add_argument("--chunk-size", type=_number("int", 1), default=64, metavar="K", dest="chunk_size",
+    g.add_argument("--chunk-size", type=number_type("int", 1), default=64, metavar="K", dest="chunk_size",
                    help="grasps per chunk file and per task (default: %(default)s)")
-    g.add_argument("--batch-size", type=_number("int", 1), default=DEFAULT_BATCH_SIZE, metavar="B",
+    g.add_argument("--batch-size", type=number_type("int", 1), default=DEFAULT_BATCH_SIZE, metavar="B",
                    dest="batch_size",
                    help="grasps per kernel call inside a chunk (speed only; default: %(default)s)")
-    g.add_argument("--parallel", type=_number("int", 1), default=None, metavar="P",
+    g.add_argument("--parallel", type=number_type("int", 1), default=None, metavar="P",
                    help="without Dask: chunks computed at once in this process (speed only; default 2 on "
                         "two or more CPUs, else 1; 1 keeps each chunk's timing file its own)")
-    g.add_argument("--host-devices", type=_number("int", 1), default=None, metavar="N", dest="host_devices",
+    g.add_argument("--host-devices", type=number_type("int", 1), default=None, metavar="N", dest="host_devices",
                    help=f"split the CPU into N JAX devices ({HOST_DEVICE_FLAG}=N) in this process and in the "
                         "--workers it starts; speed only. Default: the CPUs this process may use; 1 turns it off")
     g.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
@@ -65,21 +65,21 @@ def _configure(p: argparse.ArgumentParser) -> None:
     c = p.add_argument_group("conditions (each option with several values spans the grid)")
     c.add_argument("--contact", nargs="+", choices=("frictional", "frictionless", "soft"), default=["frictional"],
                    help="contact models (default: frictional)")
-    c.add_argument("--mu", nargs="+", type=_number("float", 0.0), default=[0.5], metavar="MU",
+    c.add_argument("--mu", nargs="+", type=number_type("float", 0.0), default=[0.5], metavar="MU",
                    help="friction coefficients (frictional, soft; default: 0.5)")
-    c.add_argument("--edges", nargs="+", type=_number("int", 3), default=[8], metavar="L",
+    c.add_argument("--edges", nargs="+", type=number_type("int", 3), default=[8], metavar="L",
                    help="friction cone edges (default: 8)")
-    c.add_argument("--mu-t", type=_number("float", 0.0), default=0.5, metavar="MU_T", dest="mu_t",
+    c.add_argument("--mu-t", type=number_type("float", 0.0), default=0.5, metavar="MU_T", dest="mu_t",
                    help="torsional friction of the soft finger (default: %(default)s)")
-    c.add_argument("--force", type=_number("float", 0.0, lo_open=True), default=1.0, metavar="F",
+    c.add_argument("--force", type=number_type("float", 0.0, lo_open=True), default=1.0, metavar="F",
                    help="magnitude of every cone column (default: %(default)s)")
     c.add_argument("--no-centre-wrench", dest="centre_wrench", action="store_false",
                    help="drop the centre column (0, 0, F) before the L cone edges")
     c.add_argument("--tws", choices=("insphere", "sphere"), default="insphere",
                    help="'insphere': SCALE x the grasp's insphere radius; 'sphere': radius RADIUS")
-    c.add_argument("--scale", nargs="+", type=_number("float", 0.0, 1.0), default=[0.75], metavar="SCALE",
+    c.add_argument("--scale", nargs="+", type=number_type("float", 0.0, 1.0), default=[0.75], metavar="SCALE",
                    help="insphere TWS: fractions of each grasp's GWS insphere radius (default: 0.75)")
-    c.add_argument("--radius", nargs="+", type=_number("float", 0.0), default=[1e-3], metavar="RADIUS",
+    c.add_argument("--radius", nargs="+", type=number_type("float", 0.0), default=[1e-3], metavar="RADIUS",
                    help="sphere TWS: radii in the scaled wrench space (default: 1e-3)")
     c.add_argument("--test", nargs="+", choices=("primitive", "lp", "roa"), default=["primitive"],
                    help="inclusion tests, run on the same grasps (default: primitive)")
@@ -153,11 +153,11 @@ def _run(args: argparse.Namespace) -> int:
     conds = conditions_from_args(args)
     obj = load_model(args.model, args.center, args.normals)
     mode = args.progress or ("bar" if sys.stderr.isatty() else "lines")
-    say = print if mode == "lines" and not args.quiet else None
+    progress = print if mode == "lines" and not args.quiet else None
     client, cluster = _client(args)
     try:
         s = run_sweep(obj, args.out, conditions=conds, count=args.count, n_fingers=args.fingers, seed=args.seed,
-                      chunk_size=args.chunk_size, dtype="float64" if args.x64 else None, progress=say,
+                      chunk_size=args.chunk_size, dtype="float64" if args.x64 else None, progress=progress,
                       bar=mode == "bar" and not args.quiet, client=client, worker_writes=args.worker_writes,
                       parallel=args.parallel, batch_size=args.batch_size)
     finally:
@@ -165,7 +165,7 @@ def _run(args: argparse.Namespace) -> int:
             client.close()
         if cluster is not None:
             cluster.close()
-    _out(args, f"{s['num_grasps']} results ({len(conds)} conditions) in {s['num_chunks']} chunks "
+    say(args, f"{s['num_grasps']} results ({len(conds)} conditions) in {s['num_chunks']} chunks "
                f"({s['computed_chunks']} computed now, {s['skipped_chunks']} already done)")
     for c in s["conditions"]:
         d = c["condition"]
@@ -177,8 +177,8 @@ def _run(args: argparse.Namespace) -> int:
         name += f", {d['test']}, {d['explore']}"
         counts = ", ".join(f"{v} {k}" for k, v in c["status_counts"].items() if v)
         mean = f"; ICR points mean {pts['mean']:.2f}" if c["num_ok"] else ""
-        _out(args, f"  {name}: {counts}{mean}")
-    _out(args, f"wrote {args.out}")
+        say(args, f"  {name}: {counts}{mean}")
+    say(args, f"wrote {args.out}")
     return 0
 
 

@@ -15,7 +15,7 @@ it can *certify* with a margin ``band`` that covers its own rounding (so float32
 decide alike): a column or a two-column segment that is <= threshold - band on every row
 proves a pass; a row that is > threshold + band on every column proves a fail (every convex
 combination then violates that facet).  What it cannot certify is returned as undecided
-and re-decided on the host in float64 (inclusion_host.py: ``decide_host``, ``primitive_host``).
+and re-decided on the host in float64 (:mod:`icr_jax.finish._host`: ``decide_host``, ``primitive_host``).
 A vertex passes when it passes every zone of its finger.
 """
 from __future__ import annotations
@@ -29,12 +29,11 @@ from jax import lax
 from icr_jax.kernels._decision import (LP_THRESHOLD, TESTS, band_for, column_passes, thresholds, vertex_decided,
                        vertex_passes, zone_fails, zone_passes)
 from icr_jax.errors import InvalidOptionError
-from icr_jax.finish._host import decide_host, lp_value, primitive_host  # noqa: F401  (re-exported)
 from icr_jax.kernels._inclusion_lp import EXACT as _EXACT
-from icr_jax.kernels._inclusion_lp import LP_ITERATIONS, _lp_pairs, _lp_zone, lp_interior_point
+from icr_jax.kernels._inclusion_lp import LP_ITERATIONS, lp_pairs, lp_zone, lp_interior_point
 
 __all__ = ["LP_THRESHOLD", "KEY_ROWS", "LaneZones", "lane_zones", "decide", "decide_lanes",
-           "decide_lanes_dense", "decide_host", "primitive_host", "lp_value", "band_for",
+           "decide_lanes_dense", "band_for",
            "lp_interior_point"]
 
 # rows of each zone that phase 1 of decide_lanes tests against every column
@@ -222,7 +221,7 @@ def _full_tests(zones: LaneZones, Wa, tp, tf, open_, zpass, zfail, margin, open_
         idx = _pick(open_, P, margin)
         G, li = _pair_values(zones, Wa, idx)
         if lp:
-            ok, fail = _lp_pairs(G, tp[li], tf[li])
+            ok, fail = lp_pairs(G, tp[li], tf[li])
             # what the certificates leave open goes to the LP solver of phase 4
             hard = hard.reshape(-1).at[idx].set(~ok & ~fail, mode="drop").reshape(open_.shape)
         else:
@@ -283,7 +282,7 @@ def decide_lanes_dense(test: str, A, e, Wc, band, open_capacity: int = 32):
             colmax = G.max(axis=-1)                              # (L, C, M)
             return zone_passes(colmax, tp), zone_fails(colmax, tf)
         if test == "lp":
-            return _lp_zone(G, band, open_capacity)
+            return lp_zone(G, band, open_capacity)
         if test == "roa":
             return G.max(axis=-1), None
         raise InvalidOptionError(f"unknown test {test!r}")

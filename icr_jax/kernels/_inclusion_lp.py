@@ -77,7 +77,7 @@ def _row_pair_fail(G, thr, tries=1):
     return jnp.any(val > thr[:, None, None], axis=(1, 2))
 
 
-def _lp_zone(G, band, open_capacity):
+def lp_zone(G, band, open_capacity):
     """LP certificates of one zone for (L, C) candidates, G (L, C, M, R), band (L,).
 
     Column and row certificates are cheap and decide most candidates; the segment and row-mix
@@ -104,7 +104,7 @@ def _lp_zone(G, band, open_capacity):
     return ok.reshape(L, C), fail.reshape(L, C)
 
 
-def _lp_pairs(G, thr_pass, thr_fail):
+def lp_pairs(G, thr_pass, thr_fail):
     """LP certificates for P (candidate, zone) pairs, G (P, M, R): (passes, fails), each (P,)."""
     ok = zone_passes(G.max(axis=-1), thr_pass[:, None], axis=1) | _segment_ok(G, thr_pass)
     fail = jnp.any(G.min(axis=1) > thr_fail[:, None], axis=-1) | _row_pair_fail(G, thr_fail)

@@ -115,7 +115,7 @@ def _read_triples(path, rows, linenos, tag) -> np.ndarray:
 
 
 
-def _has_file_normals(mesh) -> bool:
+def has_file_normals(mesh) -> bool:
     """Whether trimesh took vertex normals from the file (they sit in its cache, not computed)."""
     try:
         return "vertex_normals" in mesh._cache.cache
@@ -141,7 +141,7 @@ def _read_trimesh(path: str) -> RawMesh:
         raise InvalidMeshError(f"cannot read {path}: it holds a {type(loaded).__name__}, not a triangle mesh")
     points = np.asarray(loaded.vertices, dtype=np.float64)
     faces = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
-    if _has_file_normals(loaded) and len(points):
+    if has_file_normals(loaded) and len(points):
         vn = np.asarray(loaded.vertex_normals, dtype=np.float64)
         if vn.shape == points.shape:
             return RawMesh(points, faces, vn, faces.copy(), "file vertex normals")

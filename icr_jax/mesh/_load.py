@@ -183,7 +183,7 @@ def from_trimesh(mesh, center: Optional[Union[str, np.ndarray]] = "mass",
     points = as_array(mesh.vertices, "points", "f", name)
     faces = as_array(mesh.faces, "faces", "i", name)
     vn = corner = None
-    if formats._has_file_normals(mesh) and points.ndim == 2 and faces.ndim == 2 and faces.size:
+    if formats.has_file_normals(mesh) and points.ndim == 2 and faces.ndim == 2 and faces.size:
         vn = np.asarray(mesh.vertex_normals, dtype=np.float64)
         corner = faces if vn.shape == points.shape else None
         vn = vn if corner is not None else None

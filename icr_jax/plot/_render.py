@@ -22,7 +22,7 @@ import numpy as np
 
 from icr_jax.analysis import display_units, region_areas, region_measures, region_resolved, regions_as_masks
 from icr_jax.errors import InvalidOptionError
-from icr_jax.plot._views import VIEWS, _camera_axes, _panel_height, _view_dir, region_views, resolve_views
+from icr_jax.plot._views import VIEWS, camera_axes, panel_height, view_dir, region_views, resolve_views
 
 __all__ = ["render_png", "render_figure", "show", "plotly_figure", "VIEWS", "region_colours", "region_views"]
 
@@ -165,8 +165,8 @@ def _face_rgb(obj, lab, colours, view):
     The light comes from the camera's upper left, the same for every view.
     """
     elev, azim = view
-    d = _view_dir(elev, azim)
-    right, up2 = _camera_axes(elev, azim)
+    d = view_dir(elev, azim)
+    right, up2 = camera_axes(elev, azim)
     light = d + 0.45 * up2 - 0.35 * right
     light /= np.linalg.norm(light)
     fn = _outward_face_normals(obj.points, obj.faces, obj.normals)
@@ -231,7 +231,7 @@ def _draw_3d(fig, ax_rect, obj, regions, grasp, colours, view, label, marker_sca
                             linewidths=0.0)
     coll.set_antialiased(False)  # no hairline seams between faces
     ax.add_collection3d(coll)
-    _draw_markers_3d(ax, obj, regions, grasp, lab, colours, _view_dir(elev, azim), marker_scale)
+    _draw_markers_3d(ax, obj, regions, grasp, lab, colours, view_dir(elev, azim), marker_scale)
 
     lo, hi = P.min(0), P.max(0)
     ext = np.maximum(hi - lo, 1e-3 * float((hi - lo).max()))
@@ -322,7 +322,7 @@ def render_figure(obj, result, views: Union[str, Sequence] = "regions", title: O
     rows = int(np.ceil(n_handles / ncol))
     legend_h = 0.15 + 0.25 * rows
     title_h = 0.45
-    ph = pin if planar else panel_inches * _panel_height(obj.points, [v for _, v in resolved])
+    ph = pin if planar else panel_inches * panel_height(obj.points, [v for _, v in resolved])
     H = ph + legend_h + title_h
     fig = Figure(figsize=(W, H))
     FigureCanvasAgg(fig)

@@ -26,7 +26,7 @@ VIEWS = {
 }
 
 
-def _view_dir(elev: float, azim: float) -> np.ndarray:
+def view_dir(elev: float, azim: float) -> np.ndarray:
     e, a = np.radians(elev), np.radians(azim)
     return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
 
@@ -81,22 +81,22 @@ def resolve_views(obj, regions, grasp, views: Union[str, Sequence] = "regions") 
     return resolved
 
 
-def _camera_axes(elev, azim):
+def camera_axes(elev, azim):
     """(right, up) unit vectors of the image plane for a camera at (elev, azim)."""
-    d = _view_dir(elev, azim)
+    d = view_dir(elev, azim)
     up = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.95 else np.array([0.0, 1.0, 0.0])
     right = np.cross(up, d)
     right /= np.linalg.norm(right)
     return right, np.cross(d, right)
 
 
-def _panel_height(P, views):
+def panel_height(P, views):
     """Panel height / width that fits the mesh's bounding box in every view (0.6 .. 1)."""
     lo, hi = P.min(0), P.max(0)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     ratio = 0.0
     for elev, azim in views:
-        right, up = _camera_axes(elev, azim)
+        right, up = camera_axes(elev, azim)
         w = np.ptp(corners @ right)
         h = np.ptp(corners @ up)
         ratio = max(ratio, h / max(w, 1e-300))
