@@ -9,7 +9,7 @@
 * ``-n auto`` (pyproject.toml's default) means one xdist worker per CPU, at most 4
   (``pytest_xdist_auto_num_workers`` below).
 * Cached loaders of the models for icr_jax and for the independent reference
-  (tests/reference.py), and converters from one neutral case description to both
+  (tests/reference/oracle.py), and converters from one neutral case description to both
   libraries' contact / TWS objects.
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ import tempfile
 
 TESTS_DIR = Path(__file__).resolve().parent
 REPO = TESTS_DIR.parent
-for p in (str(REPO), str(TESTS_DIR)):
+for p in (str(REPO), str(TESTS_DIR), str(TESTS_DIR / "reference")):   # the oracle module lives there
     if p not in sys.path:
         sys.path.insert(0, p)
 
@@ -53,7 +53,7 @@ use_native_loops()
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-import reference as ref  # noqa: E402
+import oracle as ref  # noqa: E402
 
 MODELS = ("cup", "Fish_5k", "sphere")
 

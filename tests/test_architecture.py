@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-PKG = Path(__file__).resolve().parent.parent / "icr_jax"
+PKG = Path(__file__).resolve().parents[1] / "icr_jax"
 DEVICE = {"icr_jax.kernels._decision", "icr_jax.kernels._inclusion", "icr_jax.kernels._inclusion_lp",
           "icr_jax.kernels._growth_common", "icr_jax.kernels._growth", "icr_jax.kernels._growth_native",
           "icr_jax.kernels._zone_table"}

@@ -24,7 +24,7 @@ import pytest
 import icr_jax as icr
 from icr_jax.engine import _xla_flags as xla_flags
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[1]
 
 SNAPSHOT = """
 import json, os, sys

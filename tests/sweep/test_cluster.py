@@ -21,7 +21,7 @@ from icr_jax import data
 from icr_jax.sweep import _driver as sweep
 from icr_jax.sweep._files import read_json  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 # the module on one xdist worker (--dist loadgroup), so its module fixtures are built once; the
 # tests on the LocalCluster are slow (its start and its workers' compiles take tens of seconds)
 pytestmark = pytest.mark.xdist_group("test_cluster")

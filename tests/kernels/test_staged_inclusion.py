@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 import icr_jax as icr
 from icr_jax.kernels import _tables as tables
 from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.finish import _host as fhost
 from icr_jax.finish import _host as inclusion_host
 from icr_jax.grasp import _zones as zmod
 from icr_jax.engine._preparation import prepare_batch
@@ -51,7 +52,7 @@ def _host_truth(test, A, e, W, count):
     out = np.zeros((L, C), bool)
     for l in range(L):
         for c in range(C):
-            out[l, c] = inclusion.decide_host(test, A[l], e[l], W[l, c], int(count[l]))[0]
+            out[l, c] = fhost.decide_host(test, A[l], e[l], W[l, c], int(count[l]))[0]
     return out
 
 
@@ -195,7 +196,7 @@ def test_interior_point_certificates_match_highs(dtype):
         Gz = (A[zi] @ W64[s].T + e[zi][:, None]).T                       # (M, R)
         real = e[zi] > -1e29
         G[i, :, :real.sum()] = Gz[:, real]
-        value[i] = inclusion.lp_value(Gz[:, real].T)
+        value[i] = fhost.lp_value(Gz[:, real].T)
         band[i] = tables.decision_band(dtype, wscale, preps[f // 4].eps)
     thr = inclusion.LP_THRESHOLD
     ok, fail = jax.jit(inclusion.lp_interior_point)(jnp.asarray(G, dtype), jnp.asarray(thr - band, dtype),

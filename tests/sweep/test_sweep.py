@@ -34,7 +34,7 @@ from icr_jax.errors import SweepError
 # the module on one xdist worker (--dist loadgroup), so its module fixtures are built once
 pytestmark = pytest.mark.xdist_group("test_sweep")
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 ARGS = ["cup", "--mu", "0.5", "0.8", "--edges", "6", "--test", "primitive", "lp", "--count", "6",
         "--fingers", "4", "--seed", "3", "--chunk-size", "2", "--progress", "lines"]
 CHUNKS = [f"chunk-{g:02d}-{k:06d}.json" for g in range(2) for k in range(3)]

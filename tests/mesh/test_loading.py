@@ -19,7 +19,7 @@ from icr_jax import data
 from icr_jax.mesh import _welding as welding
 from icr_jax.mesh._object import MeshWarning
 
-import reference as ref
+import oracle as ref
 
 CONTACT = icr.Frictional(mu=0.5, edges=8)
 TWS = icr.InsphereTWS(0.75)
@@ -174,7 +174,7 @@ def test_stl_soup_is_one_surface(tmp_path, cup, kind):
 
 
 def test_stl_soup_matches_the_independent_reference(tmp_path, cup):
-    """Regions on the welded soup equal tests/reference.py's on an independent welding (trimesh)."""
+    """Regions on the welded soup equal tests/reference/oracle.py's on an independent welding (trimesh)."""
     P, N, F = cup
     p = tmp_path / "soup.stl"
     trimesh.Trimesh(P, F, process=False).export(p)

@@ -90,7 +90,7 @@ def test_icrcpp_reference_file(shared, model):
 def test_icrcpp_insphere_radius(shared, model):
     """The GWS insphere radius min_h b_h of every entry, against icrcpp's (Qhull 2011, "Q0 Qt").
 
-    Independent numpy re-derivations (tests/reference.py) agree with the file to 1e-9
+    Independent numpy re-derivations (tests/reference/oracle.py) agree with the file to 1e-9
     relative or better; 1e-8 leaves room for a different Qhull version.  A deviation means
     the wrenches differ from the README's conventions (e.g. w = (R f, (p x R f + R tau) / lambda)).
     """

@@ -1,4 +1,4 @@
-"""The independent reference (tests/reference.py) reproduces the icrcpp reference data.
+"""The independent reference (tests/reference/oracle.py) reproduces the icrcpp reference data.
 
 This validates the oracle itself, so that test_vs_reference.py can trust it on grasps and
 conditions the reference files do not cover.  Nothing here imports icr_jax.
@@ -11,7 +11,7 @@ import random
 import numpy as np
 import pytest
 
-import reference as ref
+import oracle as ref
 from conftest import (as_sets, icrcpp_contact, icrcpp_tws, model_path, ref_contact, ref_json, ref_obj,
                       ref_tws, region_diff)
 

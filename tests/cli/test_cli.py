@@ -14,7 +14,7 @@ import icr_jax as icr
 from icr_jax.cli import _main as cli
 from icr_jax import data
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def run_main(argv, capsys, commands=None):

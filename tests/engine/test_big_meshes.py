@@ -26,7 +26,7 @@ from icr_jax.grasp import _prepare as core
 from icr_jax.kernels import _tables as tables
 from icr_jax.grasp._wrenches import wrench_table
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 BIG_SCRIPT = r"""
 import json, resource, sys, time

@@ -36,7 +36,7 @@ from icr_jax.kernels._zone_table import zone_table
 
 from conftest import icr_obj
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TWS = icr.InsphereTWS(0.75)
 
 

@@ -163,7 +163,7 @@ def test_pyplot_untouched(tmp_path):
             f"{str(tmp_path / 'p.png')!r}, views=('iso',), dpi=30); "
             "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'; "
             "assert matplotlib.get_backend() == 'svg', matplotlib.get_backend()")
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "MPLBACKEND": "svg"}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2]), "MPLBACKEND": "svg"}
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"

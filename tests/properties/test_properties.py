@@ -6,7 +6,7 @@
   hull recomputed with scipy, independently of icr_jax);
 * decisions do not depend on the JAX dtype: float32 (a subprocess with JAX_ENABLE_X64=0)
   gives the same regions as float64.
-Grasps are drawn by the reference's own sampler (tests/reference.py) from hypothesis seeds.
+Grasps are drawn by the reference's own sampler (tests/reference/oracle.py) from hypothesis seeds.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull, QhullError
 
 import icr_jax as icr
-import reference as ref
+import oracle as ref
 from conftest import (MODELS, REPO, icr_contact, icr_obj, icr_tws, ref_contact, ref_obj, region_diff,
                       sampled_grasps, shared_path)
 

@@ -1,5 +1,5 @@
 """The mesh stage's refinement: the smooth and flat surface models, creases, grasp sites, the
-resolution option, and regions on refined meshes (against tests/reference.py, and converging)."""
+resolution option, and regions on refined meshes (against tests/reference/oracle.py, and converging)."""
 import warnings
 
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-import reference as ref
+import oracle as ref
 from icr_jax.mesh._refinement import AUTO_RESOLUTION, CREASE_ANGLE
 
 CONTACT = icr.Frictional(0.5, 8)
@@ -102,7 +102,7 @@ def test_load_object_resolution_is_the_command_lines_object(tmp_path, cyl8):
 
 
 def test_regions_on_the_refined_graph_equal_the_reference():
-    """The refined object's regions equal tests/reference.py's on the same points, normals and
+    """The refined object's regions equal tests/reference/oracle.py's on the same points, normals and
     graph: refining changes the object, not the algorithm."""
     m = trimesh.creation.uv_sphere(radius=0.04, count=[8, 8])
     obj = icr.refine(quiet(icr.from_trimesh, m, center="mass"), 0.006)

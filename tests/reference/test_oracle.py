@@ -1,4 +1,4 @@
-"""icr_jax against the independent reference (tests/reference.py), vertex for vertex.
+"""icr_jax against the independent reference (tests/reference/oracle.py), vertex for vertex.
 
 Random force-closure grasps (fixed seeds, drawn with the reference's own wrenches and hull)
 on every shared model; every contact model (frictional with and without the centre column,
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-import reference as ref
+import oracle as ref
 from conftest import (MODELS, as_sets, icr_contact, icr_obj, icr_tws, ref_contact, ref_obj, ref_tws,
                       region_diff, sampled_grasps)
 
