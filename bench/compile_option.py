@@ -82,11 +82,11 @@ def big_native(repeats: int) -> dict:
     import numpy as np
 
     import speed
-    from icr_jax.kernels import _growth as growth
+    from icr_jax.device import _growth as growth
     from icr_jax.engine import _xla_flags as xla_flags
     from icr_jax.engine._preparation import prepare_batch
     from icr_jax.kernels._tables import decision_band, device_tables
-    from icr_jax.kernels._zone_table import zone_table
+    from icr_jax.device._zone_table import zone_table
 
     obj, _ = speed.make_object("cup", 3)
     contact, dtype = speed.contact_for(), np.float32

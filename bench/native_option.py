@@ -36,10 +36,10 @@ def _problems(dtype):
     import numpy as np
 
     import icr_jax as icr
-    from icr_jax.kernels import _growth as growth
+    from icr_jax.device import _growth as growth
     from icr_jax.kernels._tables import decision_band
     from icr_jax.grasp._prepare import prepare_grasp
-    from icr_jax.kernels._zone_table import zone_table
+    from icr_jax.device._zone_table import zone_table
 
     obj = icr.data.cup(center=None)
     contact = icr.Frictional(mu=0.5, edges=8)

@@ -1,10 +1,11 @@
 """icr_jax: Independent Contact Regions for force-closure grasps, in JAX.
 
 Subpackages, in pipeline order: ``mesh`` (the object) -> ``grasp`` (wrenches, TWS, GWS and
-search zones, on the host, Qhull) -> ``kernels`` (decision rule, inclusion tests and region
-growth under jit; the functional core) -> ``finish`` (host float64 decisions) -> ``result``.
-On top: ``api`` (compute_icr, compute_icr_batch), ``engine`` (the batch path), ``sweep``,
-``cli``, ``plot``; ``analysis`` measures results.  See docs/architecture.md.
+search zones, on the host, Qhull) -> ``device`` (decision rule, inclusion tests and region
+growth under jit) -> ``finish`` (host float64 decisions) -> ``result``.  On top: ``kernels``
+(the functional core), ``engine`` (the batch path), ``api`` (compute_icr,
+compute_icr_batch), ``search`` (best_grasp), ``sweep``, ``cli``, ``plot``; ``analysis``
+measures results.  See docs/architecture.md.
 
 Importing icr_jax changes no environment variable and no JAX setting: it imports nothing (not
 even JAX) until a name is used, and then sets nothing itself.  Call
@@ -26,8 +27,8 @@ _EXPORTS = {
     "mesh": ("load_object", "from_trimesh", "from_arrays", "GraspObject", "MeshWarning", "refine", "planar_object",
              "ellipse"),
     "grasp": ("Frictionless", "Frictional", "SoftFinger", "primitive_wrenches", "SphereTWS", "InsphereTWS",
-              "DiscreteTWS", "ows_tws", "minkowski_tws", "grasp_wrench_space", "GraspWrenchSpace", "random_grasps",
-              "best_grasp"),
+              "DiscreteTWS", "ows_tws", "minkowski_tws", "grasp_wrench_space", "GraspWrenchSpace", "random_grasps"),
+    "search": ("best_grasp",),
     "api": ("compute_icr", "compute_icr_batch"),
     "result": ("ICRResult", "BatchResult"),
     "errors": ("Status", "ICRError", "InvalidMeshError", "InvalidGraspError", "InvalidContactError",
@@ -45,7 +46,8 @@ if _TYPE_CHECKING:   # what static tools (type checkers, editors) see; the same 
                        planar_object, ellipse)
     from .grasp import (Frictionless, Frictional, SoftFinger, primitive_wrenches, SphereTWS,  # noqa: F401
                         InsphereTWS, DiscreteTWS, ows_tws, minkowski_tws, grasp_wrench_space, GraspWrenchSpace,
-                        random_grasps, best_grasp)
+                        random_grasps)
+    from .search import best_grasp  # noqa: F401
     from .api import compute_icr, compute_icr_batch  # noqa: F401
     from .result import ICRResult, BatchResult  # noqa: F401
     from .errors import (Status, ICRError, InvalidMeshError, InvalidGraspError, InvalidContactError,  # noqa: F401

@@ -66,7 +66,7 @@ def compute_icr(obj: GraspObject, grasp, contact: Optional[ContactModel] = None,
       tws: task wrench space (default ``InsphereTWS(0.75)``, the paper's benchmark TWS).
       test: "primitive" (paper Alg. 3), "lp" (Alg. 2, exact: decisions equal HiGHS's) or "roa"
         (Roa-Suarez, paper Sec. III-A: a primitive wrench strictly inside the intersection of
-        the finger's zones; see icr_jax.kernels._inclusion).
+        the finger's zones; see icr_jax.device._inclusion).
       explore: "connected" (each region is the component of qualifying vertices holding its
         seed, as the paper's BFS) or "all" (every qualifying vertex, plus the seed).
       throw: raise an ICRError when the grasp is not force closure, its hull fails or the TWS

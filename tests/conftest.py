@@ -88,7 +88,7 @@ def pytest_xdist_auto_num_workers(config):
     """
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
         return None
-    from icr_jax.engine._preparation import cpu_count
+    from icr_jax.grasp._prepare import cpu_count
     return max(1, min(cpu_count(), 4))
 
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "icr_jax"
-DEVICE = {"icr_jax.kernels._decision", "icr_jax.kernels._inclusion", "icr_jax.kernels._inclusion_lp",
-          "icr_jax.kernels._growth_common", "icr_jax.kernels._growth", "icr_jax.kernels._growth_native",
-          "icr_jax.kernels._zone_table"}
+DEVICE = {"icr_jax.device._decision", "icr_jax.device._inclusion", "icr_jax.device._inclusion_lp",
+          "icr_jax.device._growth_common", "icr_jax.device._growth", "icr_jax.device._growth_native",
+          "icr_jax.device._zone_table"}
 HOST_ONLY = ("scipy", "trimesh")
 
 
@@ -80,8 +80,8 @@ GRAPH = {m: _edges(m, t) for m, t in MODULES.items()}
 
 def test_the_rules_see_the_package():
     assert len(MODULES) > 40 and DEVICE <= set(MODULES)
-    assert "icr_jax.kernels._decision" in GRAPH["icr_jax.kernels._growth"][0] | set().union(
-        *(GRAPH[m][0] for m in GRAPH["icr_jax.kernels._growth"][0]))
+    assert "icr_jax.device._decision" in GRAPH["icr_jax.device._growth"][0] | set().union(
+        *(GRAPH[m][0] for m in GRAPH["icr_jax.device._growth"][0]))
 
 
 def test_import_graph_is_acyclic():
@@ -118,7 +118,7 @@ def _closure(mod: str) -> set:
 @pytest.mark.parametrize("mod", sorted(DEVICE))
 def test_device_modules_import_no_host_stage(mod):
     reach = _closure(mod)
-    allowed = DEVICE | {"icr_jax", "icr_jax.kernels", "icr_jax.errors"}
+    allowed = DEVICE | {"icr_jax", "icr_jax.device", "icr_jax.errors"}
     assert reach <= allowed, f"{mod} reaches {sorted(reach - allowed)}"
     outside = set().union(GRAPH[mod][1], *(GRAPH[m][1] for m in reach))
     assert not outside & set(HOST_ONLY), f"{mod} imports {sorted(outside & set(HOST_ONLY))}"

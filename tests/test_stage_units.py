@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 import icr_jax as icr
-from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.device import _inclusion as inclusion
 from icr_jax.finish import _host as fhost
 from icr_jax.grasp import _zones as zmod
 from icr_jax.grasp._wrenches import rotations

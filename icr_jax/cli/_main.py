@@ -344,7 +344,7 @@ def _choose_grasp(args, obj, contact, tws):
     drawn = args.best > 1 or args.fingers != 4 or args.seed != 0
     if is_bundled(args.model) and not drawn:   # original vertices keep their ids at every resolution
         return list(data.CUP_GRASP), "", None
-    from icr_jax.grasp._search import best_grasp
+    from icr_jax.search import best_grasp
 
     b = best_grasp(obj, contact, tws, n_fingers=args.fingers, count=args.best, seed=args.seed, test=args.test,
                    explore=args.explore)

@@ -31,7 +31,8 @@ from icr_jax.grasp._prepare import check_contact, check_grasp, check_options, de
 from icr_jax.result import conditions
 from icr_jax.kernels._tables import device_tables, float_dtype
 from icr_jax.engine._method import DEFAULT_BATCH_SIZE, Method
-from icr_jax.engine._preparation import check_grasps, check_object, check_prepared, host_threads, prepare_stream
+from icr_jax.grasp._prepare import check_grasps, host_threads
+from icr_jax.engine._preparation import check_object, check_prepared, prepare_stream
 from icr_jax.result import BatchResult, ICRResult, Status, seconds
 from icr_jax.engine._runner import Runner, ShapeRegistry
 from icr_jax.engine._schedule import NATIVE_BATCH, Schedule

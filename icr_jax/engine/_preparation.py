@@ -6,7 +6,6 @@ for a single bad grasp: each gets a PreparedGrasp with its Status.
 """
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import Executor, ThreadPoolExecutor
 from functools import partial
@@ -15,30 +14,19 @@ from typing import Optional
 import numpy as np
 
 from icr_jax.grasp._contact import ContactModel
-from icr_jax.errors import HullError, InvalidGraspError, InvalidMeshError, InvalidOptionError, check_int
+from icr_jax.errors import HullError, InvalidGraspError, InvalidMeshError, InvalidOptionError
 from icr_jax.grasp._gws import grasp_wrench_space
-from icr_jax.grasp._prepare import PreparedGrasp, check_grasp, check_options, hull_failed, prepare_grasp
+from icr_jax.grasp._prepare import PreparedGrasp, check_grasp, check_options, hull_failed, prepare_grasp, check_grasps, host_threads
 from icr_jax.mesh._object import GraspObject
 from icr_jax.result import Status
 from icr_jax.grasp._tws import TaskWrenchSpace
 from icr_jax.grasp._wrenches import wrench_table
 
-__all__ = ["prepare_batch", "prepare_stream", "host_threads", "check_prepared", "check_object", "check_grasps"]
+__all__ = ["prepare_batch", "prepare_stream", "check_prepared", "check_object"]
 
 def check_object(obj):
     if not isinstance(obj, GraspObject):
         raise InvalidMeshError(f"obj must be a GraspObject (icr.load_object), got {type(obj).__name__}")
-
-
-def check_grasps(obj, grasps):
-    try:
-        g = np.asarray(grasps)
-    except Exception:  # ragged rows
-        raise InvalidGraspError(f"grasps must be a (B, N) array of vertex ids (rows of equal length), "
-                                f"got {grasps!r:.200}") from None
-    if g.ndim != 2 or g.shape[1] == 0:   # B = 0 is an empty batch (e.g. random_grasps(count=0))
-        raise InvalidGraspError(f"grasps must have shape (B, N), got {g.shape}")
-    return g
 
 
 def _rows_ok(obj: GraspObject, g: np.ndarray):
@@ -210,17 +198,3 @@ def prepare_stream(obj: GraspObject, grasps, contact: ContactModel, tws: TaskWre
             chunks.close()   # cancels the grasps not yet started (when the caller stops early)
 
     return stream()
-
-
-def host_threads(threads) -> int:
-    """The host thread count asked for (validated), or the CPUs available, at most 8."""
-    return check_int("threads", threads, 1) if threads is not None else min(8, cpu_count())
-
-
-def cpu_count() -> int:
-    """The CPUs this process may use (its affinity mask where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        return os.cpu_count() or 1
-

@@ -17,12 +17,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from icr_jax.kernels import _growth, _growth_native
+from icr_jax.device import _growth
+from icr_jax.device import _growth_native
 from icr_jax.errors import ICRError
 from icr_jax.finish._certify import MAX_RUNS, PESSIMISTIC_RUNS, finish_problems, resolve_on_host
 from icr_jax.kernels._tables import decision_band
 from icr_jax.engine._xla_flags import KERNEL_OPTIONS, kernel_jit, unknown_option
-from icr_jax.kernels._zone_table import PAD, ZoneTable, host_buffer, zone_table
+from icr_jax.device._zone_table import PAD, ZoneTable, host_buffer, zone_table
 
 __all__ = ["ShapeKey", "ShapeRegistry", "Runner"]
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from icr_jax.finish._host import decide_host, primitive_host
 from icr_jax.grasp._zones import SearchZones
-from icr_jax.kernels import _growth
+from icr_jax.device import _growth
 
 __all__ = ["PESSIMISTIC_RUNS", "MAX_RUNS", "HOST_GROWTH_LIMIT", "host_decider", "resolve_on_host", "finish_on_host",
            "finish_problems"]

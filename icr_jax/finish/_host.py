@@ -12,8 +12,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from icr_jax.kernels._decision import thresholds, vertex_passes, zone_passes
-from icr_jax.kernels._zone_table import is_padding
+from icr_jax.device._decision import thresholds, vertex_passes, zone_passes
+from icr_jax.device._zone_table import is_padding
 
 __all__ = ["lp_value", "decide_host", "primitive_host"]
 

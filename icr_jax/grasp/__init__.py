@@ -4,16 +4,15 @@ the samplers that find force-closure grasps.
 
 Modules: ``_contact``, ``_wrenches``, ``_tws``, ``_task`` (object and Minkowski TWS), ``_gws``,
 ``_zones``, ``_prepare`` (checks and the host preparation of one grasp), ``_sampling``
-(random force-closure grasps), ``_search`` (the most forgiving of K grasps).
+(random force-closure grasps).
 """
 from icr_jax.grasp._contact import ContactModel, Frictional, Frictionless, SoftFinger
 from icr_jax.grasp._gws import GraspWrenchSpace, grasp_wrench_space
 from icr_jax.grasp._sampling import random_grasps
-from icr_jax.grasp._search import BestGrasp, best_grasp, grasp_candidates
 from icr_jax.grasp._task import minkowski_tws, ows_tws
 from icr_jax.grasp._tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace
 from icr_jax.grasp._wrenches import primitive_wrenches, wrench_table
 
 __all__ = ["ContactModel", "Frictionless", "Frictional", "SoftFinger", "primitive_wrenches", "wrench_table",
            "TaskWrenchSpace", "SphereTWS", "InsphereTWS", "DiscreteTWS", "ows_tws", "minkowski_tws",
-           "GraspWrenchSpace", "grasp_wrench_space", "random_grasps", "BestGrasp", "best_grasp", "grasp_candidates"]
+           "GraspWrenchSpace", "grasp_wrench_space", "random_grasps"]

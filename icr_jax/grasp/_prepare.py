@@ -7,6 +7,7 @@ decision band, and the host float64 certification of what the device left undeci
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import NamedTuple, Optional
 
@@ -14,15 +15,15 @@ import numpy as np
 
 from icr_jax.grasp._contact import Frictional, Frictionless, SoftFinger
 from icr_jax.errors import (HullError, InvalidContactError, InvalidGraspError, InvalidMeshError, InvalidOptionError,
-                     InvalidTaskError, error_for)
+                     InvalidTaskError, check_int, error_for)
 from icr_jax.grasp._gws import GraspWrenchSpace, grasp_wrench_space
-from icr_jax.kernels._decision import TESTS
+from icr_jax.device._decision import TESTS
 from icr_jax.mesh._object import GraspObject, vertex_ids
 from icr_jax.result import Status
 from icr_jax.grasp._tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace, epsilon, radius
 from icr_jax.grasp._zones import SearchZones, search_zones
 
-__all__ = ["check_contact", "check_options", "prepare_grasp", "PreparedGrasp", "EXPLORES", "check_grasp"]
+__all__ = ["check_grasps", "host_threads", "cpu_count", "check_contact", "check_options", "prepare_grasp", "PreparedGrasp", "EXPLORES", "check_grasp"]
 
 EXPLORES = ("connected", "all")
 
@@ -57,6 +58,33 @@ def check_grasp(obj: GraspObject, grasp) -> np.ndarray:
     if (c > 1).any():
         raise InvalidGraspError(f"grasp id {int(u[c > 1][0])} is repeated (grasp {g.tolist()})")
     return g
+
+
+def check_grasps(obj, grasps) -> np.ndarray:
+    """A batch of grasps as an array (B, N), or InvalidGraspError for ragged or mis-shaped rows
+    (each row's ids are checked later, one status per grasp)."""
+    try:
+        g = np.asarray(grasps)
+    except Exception:  # ragged rows
+        raise InvalidGraspError(f"grasps must be a (B, N) array of vertex ids (rows of equal length), "
+                                f"got {grasps!r:.200}") from None
+    if g.ndim != 2 or g.shape[1] == 0:   # B = 0 is an empty batch (e.g. random_grasps(count=0))
+        raise InvalidGraspError(f"grasps must have shape (B, N), got {g.shape}")
+    return g
+
+
+def host_threads(threads) -> int:
+    """The host thread count asked for (validated), or the CPUs available, at most 8 (Qhull and
+    the preparation of grasps run in that many threads)."""
+    return check_int("threads", threads, 1) if threads is not None else min(8, cpu_count())
+
+
+def cpu_count() -> int:
+    """The CPUs this process may use (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        return os.cpu_count() or 1
 
 
 def check_contact(contact, obj: Optional[GraspObject] = None) -> None:

@@ -22,7 +22,7 @@ from icr_jax.errors import HullError, ICRError, InvalidGraspError, InvalidOption
 from icr_jax.grasp._gws import grasp_wrench_space, separated_from_origin
 from icr_jax.grasp._prepare import check_contact, check_grasp, check_options, default_contact
 from icr_jax.mesh._object import GraspObject
-from icr_jax.engine._preparation import host_threads
+from icr_jax.grasp._prepare import host_threads
 from icr_jax.grasp._tws import TaskWrenchSpace, epsilon
 from icr_jax.grasp._wrenches import wrench_table
 

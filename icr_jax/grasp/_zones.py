@@ -18,7 +18,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from icr_jax.errors import CapacityError
-from icr_jax.kernels._zone_table import PAD, bucket
+from icr_jax.device._zone_table import PAD, bucket
 from icr_jax.grasp._gws import GraspWrenchSpace
 
 __all__ = ["SearchZones", "search_zones", "zone_lists", "rows_needed"]

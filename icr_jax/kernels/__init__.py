@@ -1,10 +1,8 @@
-"""Stage 3, the device: the decision rule, the inclusion tests, the growth kernels, and on top
-of them the public functional core (``icr.kernels.prepare``, ``vertex_tests``, ``grow``,
-``finish``), pure functions of small pytrees that run under ``jax.jit`` and ``jax.vmap``.
-
-Device modules (``_decision``, ``_inclusion``, ``_inclusion_lp``, ``_growth_common``,
-``_growth``, ``_growth_native``, ``_zone_table``) import no host stage; ``_functional`` sits
-above them and calls the host preparation and finishing.  The names below load on first use.
+"""The public functional core (``icr.kernels.prepare``, ``vertex_tests``, ``grow``, ``finish``):
+pure functions of small pytrees that run under ``jax.jit`` and ``jax.vmap``, on top of the
+device kernels (:mod:`icr_jax.device`), the host preparation (:mod:`icr_jax.grasp`) and the
+host finishing (:mod:`icr_jax.finish`).  ``_tables`` holds the device tables of an object.
+The names below load on first use.
 """
 from icr_jax._lazy import lazy_exports
 

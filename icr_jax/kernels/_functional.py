@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from icr_jax.kernels import _growth as _growth
+from icr_jax.device import _growth as _growth
 from icr_jax.result import BatchResult
 from icr_jax.grasp._contact import ContactModel
 from icr_jax.errors import CapacityError, InvalidGraspError, InvalidOptionError, check_int
@@ -42,11 +42,11 @@ from icr_jax.result import conditions
 from icr_jax.kernels._tables import decision_band, device_tables, float_dtype
 from icr_jax.finish._certify import resolve_on_host
 from icr_jax.mesh._object import GraspObject
-from icr_jax.engine._preparation import check_grasps
+from icr_jax.grasp._prepare import check_grasps
 from icr_jax.result import Status, seconds
 from icr_jax.grasp._tws import TaskWrenchSpace
 from icr_jax.grasp._wrenches import wrench_table
-from icr_jax.kernels._zone_table import PAD
+from icr_jax.device._zone_table import PAD
 from icr_jax.grasp._zones import SearchZones
 
 __all__ = ["Capacity", "Setup", "Prepared", "Growth", "prepare", "vertex_tests", "grow", "finish",

@@ -12,7 +12,7 @@ import numpy as np
 from icr_jax.errors import InvalidOptionError
 from icr_jax.grasp._contact import ContactModel
 from icr_jax.grasp._wrenches import wrench_table
-from icr_jax.kernels._decision import band_for
+from icr_jax.device._decision import band_for
 
 __all__ = ["float_dtype", "device_tables", "decision_band"]
 

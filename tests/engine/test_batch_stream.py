@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 import icr_jax as icr
 from icr_jax.grasp import _gws as gmod
 from icr_jax.grasp import _zones as zmod
-from icr_jax.kernels import _zone_table as ztab
+from icr_jax.device import _zone_table as ztab
 from icr_jax.finish._host import decide_host, primitive_host
 from icr_jax.grasp._tws import epsilon
 from icr_jax.grasp._wrenches import wrench_table

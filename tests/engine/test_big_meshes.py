@@ -21,7 +21,7 @@ import pytest
 
 import icr_jax as icr
 from icr_jax import data
-from icr_jax.kernels import _growth as growth
+from icr_jax.device import _growth as growth
 from icr_jax.grasp import _prepare as core
 from icr_jax.kernels import _tables as tables
 from icr_jax.grasp._wrenches import wrench_table

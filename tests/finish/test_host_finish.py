@@ -21,7 +21,7 @@ import pytest
 import icr_jax as icr
 from icr_jax.grasp import _prepare as core
 from icr_jax.finish import _certify as certify
-from icr_jax.kernels import _zone_table as ztab
+from icr_jax.device import _zone_table as ztab
 from icr_jax.finish._host import decide_host
 from icr_jax.grasp._wrenches import wrench_table
 
@@ -209,7 +209,7 @@ def test_zone_table_gives_the_dense_zones_growth(cup):
     """grow_many from a ZoneTable (facet ids, gathered per lane) equals grow_many from the padded
     (F, Z, R, K) zones, including padding problems and the overrides."""
     import jax.numpy as jnp
-    from icr_jax.kernels import _growth as growth
+    from icr_jax.device import _growth as growth
     from icr_jax.kernels._tables import decision_band
     preps, Wd, nbd, wscale, Z, R = _problems(cup, 5, 3)
     N, S = 4, cup.num_points

@@ -13,7 +13,7 @@ import pytest
 
 import icr_jax as icr
 from icr_jax.grasp import _zones as zmod
-from icr_jax.kernels import _zone_table as ztab
+from icr_jax.device import _zone_table as ztab
 from icr_jax.engine._preparation import prepare_batch
 
 from conftest import icr_obj

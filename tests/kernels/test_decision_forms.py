@@ -24,11 +24,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from icr_jax.kernels import _growth as growth
-from icr_jax.kernels import _growth_native as growth_native
-from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.device import _growth as growth
+from icr_jax.device import _growth_native as growth_native
+from icr_jax.device import _inclusion as inclusion
 from icr_jax.finish import _host as fhost
-from icr_jax.kernels._zone_table import PAD, zone_table
+from icr_jax.device._zone_table import PAD, zone_table
 from icr_jax.grasp._zones import SearchZones
 
 S, M, K, Z, R = 24, 4, 6, 3, 8           # vertices (vertex 0 is the seed), columns, dims, zones, rows

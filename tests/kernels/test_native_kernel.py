@@ -26,13 +26,13 @@ import numpy as np
 import pytest
 
 import icr_jax as icr
-from icr_jax.kernels import _growth as growth
-from icr_jax.kernels import _growth_native as growth_native
+from icr_jax.device import _growth as growth
+from icr_jax.device import _growth_native as growth_native
 from icr_jax.engine import _xla_flags as xla_flags
 from icr_jax.engine._preparation import prepare_batch
 from icr_jax.errors import InvalidOptionError
 from icr_jax.kernels._tables import decision_band, device_tables
-from icr_jax.kernels._zone_table import zone_table
+from icr_jax.device._zone_table import zone_table
 
 from conftest import icr_obj
 
@@ -240,7 +240,7 @@ def test_batch_native_on_high_degree_vertices():
     # a UV sphere's poles have 36 neighbours: the native kernel queues them in a loop over
     # blocks of PUSH_BLOCK writes, the last block padded (cup's degree is 8: one unrolled block)
     import trimesh
-    from icr_jax.kernels._growth_native import PUSH_BLOCK
+    from icr_jax.device._growth_native import PUSH_BLOCK
     obj = icr.from_trimesh(trimesh.creation.uv_sphere(radius=0.05, count=[12, 18]), normals="geometry")
     D = obj.nbr_table.shape[1]
     assert D > PUSH_BLOCK and D % PUSH_BLOCK          # several blocks, and padding in the last

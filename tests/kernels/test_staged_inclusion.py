@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 import icr_jax as icr
 from icr_jax.kernels import _tables as tables
-from icr_jax.kernels import _inclusion as inclusion
+from icr_jax.device import _inclusion as inclusion
 from icr_jax.finish import _host as fhost
 from icr_jax.finish import _host as inclusion_host
 from icr_jax.grasp import _zones as zmod

@@ -26,11 +26,11 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from icr_jax.kernels._decision import (LP_THRESHOLD, TESTS, band_for, column_passes, thresholds, vertex_decided,
+from icr_jax.device._decision import (LP_THRESHOLD, TESTS, band_for, column_passes, thresholds, vertex_decided,
                        vertex_passes, zone_fails, zone_passes)
 from icr_jax.errors import InvalidOptionError
-from icr_jax.kernels._inclusion_lp import EXACT as _EXACT
-from icr_jax.kernels._inclusion_lp import LP_ITERATIONS, lp_pairs, lp_zone, lp_interior_point
+from icr_jax.device._inclusion_lp import EXACT as _EXACT
+from icr_jax.device._inclusion_lp import LP_ITERATIONS, lp_pairs, lp_zone, lp_interior_point
 
 __all__ = ["LP_THRESHOLD", "KEY_ROWS", "LaneZones", "lane_zones", "decide", "decide_lanes",
            "decide_lanes_dense", "band_for",

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from icr_jax.kernels._zone_table import ZoneTable
+from icr_jax.device._zone_table import ZoneTable
 
 __all__ = ["UNKNOWN", "PASS", "FAIL", "verdict", "GrowthRun", "no_problems", "table_ids"]
 

@@ -35,11 +35,11 @@ import jax.numpy as jnp
 from jax import lax
 
 from icr_jax.errors import InvalidOptionError, check_int
-from icr_jax.kernels._inclusion import LaneZones, decide, decide_lanes, lane_zones
-from icr_jax.kernels._zone_table import PAD, ZoneTable
-from icr_jax.kernels._growth_common import (FAIL, PASS, UNKNOWN, GrowthRun, no_problems, table_ids,  # noqa: F401
+from icr_jax.device._inclusion import LaneZones, decide, decide_lanes, lane_zones
+from icr_jax.device._zone_table import PAD, ZoneTable
+from icr_jax.device._growth_common import (FAIL, PASS, UNKNOWN, GrowthRun, no_problems, table_ids,  # noqa: F401
                                             verdict)
-from icr_jax.kernels._zone_table import is_padding
+from icr_jax.device._zone_table import is_padding
 
 __all__ = ["GrowthRun", "grow_connected", "grow_many", "grow_lanes", "decide_all", "connected_component", "PASS", "FAIL",
            "UNKNOWN"]

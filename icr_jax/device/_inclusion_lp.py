@@ -15,8 +15,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import lax
 
-from icr_jax.kernels._decision import thresholds, zone_passes
-from icr_jax.kernels._zone_table import is_padding
+from icr_jax.device._decision import thresholds, zone_passes
+from icr_jax.device._zone_table import is_padding
 
 __all__ = ["lp_interior_point", "LP_ITERATIONS", "LP_CENTRING"]
 

@@ -24,10 +24,10 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from icr_jax.kernels._decision import column_may_pass, column_passes, thresholds
+from icr_jax.device._decision import column_may_pass, column_passes, thresholds
 from icr_jax.errors import check_int
-from icr_jax.kernels._growth_common import UNKNOWN, GrowthRun, no_problems, table_ids, verdict
-from icr_jax.kernels._zone_table import ZoneTable
+from icr_jax.device._growth_common import UNKNOWN, GrowthRun, no_problems, table_ids, verdict
+from icr_jax.device._zone_table import ZoneTable
 
 __all__ = ["grow_native", "grow_sequential", "grow_sequential_packed", "NATIVE_KEY_ROWS", "NATIVE_ROW_CHUNK"]
 
