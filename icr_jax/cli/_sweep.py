@@ -14,8 +14,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from icr_jax.cli._main import (HOST_DEVICE_FLAG, CLIError, number_type, say, add_model_arguments, enable_x64_if, load_model,
-                  Command, split_host_cpu)
+from icr_jax.cli._main import (HOST_DEVICE_FLAG, CLIError, Command, add_model_arguments, enable_x64_if, load_model,
+                               number_type, split_host_cpu)
+from icr_jax.cli._report import say
 from icr_jax.engine._method import DEFAULT_BATCH_SIZE
 
 __all__ = []
