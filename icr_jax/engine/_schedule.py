@@ -39,8 +39,8 @@ def group_batch_size(n: int, batch_size: int, N: int, S: int) -> int:
     return min(batch_size, 1 << max(n - 1, 0).bit_length())
 
 
-# cost model of plan_capacities: a new kernel shape compiles in a few seconds; a padded zone
-# row costs about 2 us per grasp
+# plan_capacities' exchange rate between compiling a new kernel shape and padding zone rows:
+# tuning parameters of the plan (compile_s=, row_s=), not measurements
 COMPILE_S = 3.0
 ROW_S = 2e-6
 
