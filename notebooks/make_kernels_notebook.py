@@ -38,8 +38,7 @@ import jax
 import numpy as np
 
 import icr_jax as icr
-from icr_jax import data
-from icr_jax.kernels import _functional as kernels
+from icr_jax import data, kernels
 
 obj = data.cup()
 contact = icr.Frictional(mu=0.5, edges=4)   # 4 cone edges + the centre column: M = 5 wrenches per finger

@@ -22,9 +22,7 @@ from IPython.display import Image, display
 
 import icr_jax as icr
 icr.use_native_loops()  # XLA's native loops (faster growth kernel); before any JAX computation
-from icr_jax import analysis
-from icr_jax import data
-from icr_jax.plot import _render as plot
+from icr_jax import analysis, data, plot
 
 PICS = Path(tempfile.mkdtemp(prefix="icr_jax_"))  # pictures go to a scratch folder
 '''

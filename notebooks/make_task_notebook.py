@@ -46,10 +46,10 @@ except ImportError:                      # run from a checkout that is not insta
     import icr_jax as icr
 icr.use_native_loops()  # XLA's native loops (faster growth kernel); before any JAX computation
 from icr_jax import data
-from icr_jax.grasp._task import best_containing_grasp
+from icr_jax.grasp import best_containing_grasp
 
 try:
-    from icr_jax.plot._render import render_png
+    from icr_jax.plot import render_png
 except ImportError:                      # the picture module is optional
     render_png = None
 PICS = Path(tempfile.mkdtemp(prefix="icr_jax_tasks_"))

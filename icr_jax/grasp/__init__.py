@@ -9,10 +9,10 @@ Modules: ``_contact``, ``_wrenches``, ``_tws``, ``_task`` (object and Minkowski 
 from icr_jax.grasp._contact import ContactModel, Frictional, Frictionless, SoftFinger
 from icr_jax.grasp._gws import GraspWrenchSpace, grasp_wrench_space
 from icr_jax.grasp._sampling import random_grasps
-from icr_jax.grasp._task import minkowski_tws, ows_tws
+from icr_jax.grasp._task import best_containing_grasp, hull_vertices, minkowski_tws, ows_tws
 from icr_jax.grasp._tws import DiscreteTWS, InsphereTWS, SphereTWS, TaskWrenchSpace
 from icr_jax.grasp._wrenches import primitive_wrenches, wrench_table
 
 __all__ = ["ContactModel", "Frictionless", "Frictional", "SoftFinger", "primitive_wrenches", "wrench_table",
-           "TaskWrenchSpace", "SphereTWS", "InsphereTWS", "DiscreteTWS", "ows_tws", "minkowski_tws",
+           "TaskWrenchSpace", "SphereTWS", "InsphereTWS", "DiscreteTWS", "ows_tws", "minkowski_tws", "best_containing_grasp", "hull_vertices",
            "GraspWrenchSpace", "grasp_wrench_space", "random_grasps"]

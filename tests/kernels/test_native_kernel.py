@@ -138,7 +138,7 @@ def test_an_unknown_compiler_option_is_named():
 
 @pytest.mark.slow
 def test_kernel_options_can_be_turned_off():
-    code = "from icr_jax import xla_flags; print(repr(xla_flags.KERNEL_OPTIONS))"
+    code = "from icr_jax.engine import _xla_flags as xla_flags; print(repr(xla_flags.KERNEL_OPTIONS))"
     assert eval(_run(code, {"ICR_JAX_KERNEL_OPTIONS": "0"})) == ()
 
 
