@@ -141,7 +141,9 @@ def native_loops(backend: str = "cpu") -> bool:
         # a body touching 32 kB per step, above XLA's default size limit; a traced trip count,
         # so that XLA cannot unroll the loop away
         probe = jax.jit(lambda x, n: lax.fori_loop(0, n, lambda i, x: x * 3 + i, x))
-        text = probe.lower(jnp.zeros((4096,), jnp.int32), jnp.int32(8)).compile().as_text()
+        # abstract arguments: concrete ones would each compile (or load) a program of their own
+        text = probe.lower(jax.ShapeDtypeStruct((4096,), jnp.int32),
+                           jax.ShapeDtypeStruct((), jnp.int32)).compile().as_text()
         return "xla_cpu_small_call" in text
     except Exception:  # pragma: no cover - an unexpected backend or JAX: use the lane kernel
         return False

@@ -47,7 +47,8 @@ def device_tables(obj, contact: ContactModel, dtype, wrenches: Optional[np.ndarr
     nb = obj.neighbor_table()
     nbp = np.concatenate([nb, np.full((1, nb.shape[1]), S, np.int32)], axis=0)
     scale = float(np.linalg.norm(W64, axis=-1).max())
-    return jnp.asarray(Wp, dtype=dtype), jnp.asarray(nbp, dtype=jnp.int32), scale
+    # converted on the host: jnp.asarray(Wp, dtype) would compile (or load) a conversion program
+    return jax.device_put(Wp.astype(dtype)), jax.device_put(nbp.astype(np.int32)), scale
 
 
 def decision_band(dtype, wscale: float, eps: np.ndarray) -> float:
