@@ -227,6 +227,7 @@ def worker(target: int, batch_count: int, stl_only: bool = False) -> dict:
 
 
 def main(argv=None) -> int:
+    from host_devices import NO_CACHE_HELP, compile_cache
     from provenance import library_state, machine_info
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -235,18 +236,23 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None,
                     help="output file (default bench/results/big_mesh.json, big_mesh_stl.json with --stl-only)")
     ap.add_argument("--stl-only", action="store_true", help="only time loading the mesh from a binary STL")
+    ap.add_argument("--no-compile-cache", action="store_true", help=NO_CACHE_HELP)
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.out is None:
         a.out = os.path.join(REPO, "bench", "results", "big_mesh_stl.json" if a.stl_only else "big_mesh.json")
     if a.worker:
+        if not a.no_compile_cache:
+            sys.path.insert(0, REPO)   # this checkout's icr_jax, as the stages import it
+            compile_cache([])
         print("RESULT " + json.dumps(worker(a.worker, a.batch, a.stl_only)), flush=True)
         return 0
     runs = []
     for n in a.sizes:
         t0 = time.perf_counter()
         p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", str(n), "--batch", str(a.batch)]
-                           + (["--stl-only"] if a.stl_only else []), capture_output=True, text=True, cwd=REPO)
+                           + (["--stl-only"] if a.stl_only else []) + (["--no-compile-cache"] if a.no_compile_cache else []),
+                           capture_output=True, text=True, cwd=REPO)
         wall = time.perf_counter() - t0
         line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
         if p.returncode != 0 or not line:

@@ -1,7 +1,10 @@
-"""XLA settings of the bench scripts, made before JAX starts its backend.
+"""XLA settings of the bench scripts, made before JAX starts its backend, and their compilation cache.
 
 ``split_cpu()`` asks for XLA's native-loop option (``icr_jax.use_native_loops()``, as the
-command line does) and for one XLA CPU device per core.
+command line does) and for one XLA CPU device per core.  ``compile_cache()`` turns on the
+persistent compilation cache (``icr_jax.enable_compilation_cache()``, as the command line does)
+unless ``--no-compile-cache`` is given; every bench script using JAX calls it, except
+``compile_option.py``, which measures compiling.
 
 On a CPU, XLA runs one device's growth kernel largely on one thread: the kernel is a loop of
 small steps that its intra-op thread pool does not split.  ``compute_icr_batch`` spreads the
@@ -32,6 +35,20 @@ def requested(argv) -> int:
     if not n.isdigit() or int(n) < 1:
         raise SystemExit(f"--host-devices must be an integer >= 1, got {n!r}")
     return int(n)
+
+
+def compile_cache(argv=None):
+    """``icr_jax.enable_compilation_cache()`` (its default folder) unless ``argv`` (default
+    ``sys.argv[1:]``) holds ``--no-compile-cache``.  Returns the folder in use, or None."""
+    if "--no-compile-cache" in (sys.argv[1:] if argv is None else argv):
+        return None
+    from icr_jax.engine import enable_compilation_cache
+
+    return enable_compilation_cache()
+
+
+NO_CACHE_HELP = ("do not use the persistent compilation cache (~/.cache/icr_jax/jax, "
+                 "icr_jax.enable_compilation_cache); every kernel then compiles in this run")
 
 
 def split_cpu(argv=None) -> str:

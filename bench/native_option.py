@@ -106,22 +106,28 @@ def child(repeats: int) -> dict:
 
 
 def main(argv=None):
+    from host_devices import NO_CACHE_HELP, compile_cache
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--processes", type=int, default=2, help="child processes per setting")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--no-compile-cache", action="store_true", help=NO_CACHE_HELP)
     ap.add_argument("--child", choices=("on", "off"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         if a.child == "on":
             import icr_jax
             icr_jax.use_native_loops()
+        if not a.no_compile_cache:
+            compile_cache([])
         print(json.dumps(child(a.repeats)))
         return 0
     runs = {}
     for mode in ("on", "off") * a.processes:              # interleaved: load drifts on a shared machine
         env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-        r = subprocess.run([sys.executable, __file__, "--child", mode, "--repeats", str(a.repeats)],
+        r = subprocess.run([sys.executable, __file__, "--child", mode, "--repeats", str(a.repeats)]
+                           + (["--no-compile-cache"] if a.no_compile_cache else []),
                            env=env, capture_output=True, text=True, check=True)
         runs.setdefault(mode, []).append(json.loads(r.stdout.strip().splitlines()[-1]))
     from provenance import library_state, machine_info

@@ -34,7 +34,9 @@ def machine_info():
             "cpu_count": os.cpu_count(), "cpus_available": len(os.sched_getaffinity(0)),
             "processor": platform.processor() or "", "jax": jax.__version__,
             "jax_backend": jax.default_backend(), "jax_devices": [str(d) for d in jax.devices()],
-            "numpy": np.__version__}
+            "numpy": np.__version__,
+            # the persistent compilation cache in use (host_devices.compile_cache), if any
+            "compile_cache": jax.config.jax_compilation_cache_dir}
     try:
         import scipy
         info["scipy"] = scipy.__version__

@@ -44,6 +44,9 @@ import icr_jax as icr  # noqa: E402
 from provenance import library_state, machine_info  # noqa: E402
 
 icr.use_native_loops()  # before any JAX computation
+from host_devices import compile_cache  # noqa: E402
+
+compile_cache()   # unless --no-compile-cache is given
 from icr_jax.grasp._tws import epsilon  # noqa: E402
 from icr_jax.grasp._wrenches import primitive_wrenches  # noqa: E402
 from icr_jax.grasp._zones import zone_lists  # noqa: E402

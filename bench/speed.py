@@ -44,9 +44,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, HERE)
 
-from host_devices import split_cpu  # noqa: E402
+from host_devices import NO_CACHE_HELP, compile_cache, split_cpu  # noqa: E402
 
 split_cpu()  # native loops, one XLA CPU device per core, before JAX starts (host_devices.py)
+COMPILE_CACHE = compile_cache()   # unless --no-compile-cache (workers get the flag too)
 
 import numpy as np  # noqa: E402
 
@@ -377,7 +378,8 @@ def section_S(p, log):
         spec = {"kind": kind, "k": k, "count": p["S_count_big"] if big else p["scale_count"],
                 "base": p["S_base_big"] if big else p["scale_base"], "reps": 1 if big else p["scale_reps"]}
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)],
+        proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)]
+                              + ([] if COMPILE_CACHE else ["--no-compile-cache"]),
                               capture_output=True, text=True, timeout=p["worker_timeout"])
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
@@ -414,6 +416,7 @@ def main(argv=None):
     ap.add_argument("--host-devices", type=int, default=None,
                     help="XLA CPU devices to split the CPU into (default: one per CPU; read before JAX starts, "
                          "see bench/host_devices.py)")
+    ap.add_argument("--no-compile-cache", action="store_true", help=NO_CACHE_HELP)
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
