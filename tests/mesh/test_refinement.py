@@ -116,6 +116,7 @@ def test_regions_on_the_refined_graph_equal_the_reference():
     assert res.sizes.sum() > 40
 
 
+@pytest.mark.slow
 def test_areas_converge_on_halving_the_edge_length():
     """On a low UV sphere the smooth model's resolved regions change by far less than 15% when
     the edge halves, while the flat model's shrink (bench/convergence.py has the full figures)."""

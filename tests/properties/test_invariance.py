@@ -89,15 +89,17 @@ def test_quarter_turn_about_z_with_eight_edges(cup, grasps, tws):
     same(base, turned)
 
 
+@pytest.mark.parametrize("test", ["primitive", pytest.param("lp", marks=pytest.mark.slow)])
 @settings(max_examples=4, deadline=None)
-@given(st.sampled_from([1e-3, 0.1, 25.4, 1000.0]), st.floats(-2.0, 2.0), st.integers(0, 3))
-def test_scale_and_turn_property(scale, shift, turns):
-    """Any of the symmetries above, combined, on the default grasp (LP test on the cup)."""
+@given(scale=st.sampled_from([1e-3, 0.1, 25.4, 1000.0]), shift=st.floats(-2.0, 2.0), turns=st.integers(0, 3))
+def test_scale_and_turn_property(test, scale, shift, turns):
+    """Any of the symmetries above, combined, on the default grasp (the cup), with the primitive
+    test and (slow) the LP test."""
     o = icr.load_object(data.path(), center=None)
     P, N, F = o.file_points(), o.normals, o.faces
     Q = np.linalg.matrix_power(QUARTER, turns)
-    a = icr.compute_icr(icr.from_arrays(P, N, F, center="mass"), data.CUP_GRASP, contact=CONTACT, test="lp")
+    a = icr.compute_icr(icr.from_arrays(P, N, F, center="mass"), data.CUP_GRASP, contact=CONTACT, test=test)
     b = icr.compute_icr(icr.from_arrays((P @ Q.T) * scale + shift, N @ Q.T, F, center="mass"), data.CUP_GRASP,
-                        contact=CONTACT, test="lp")
-    assert a.conditions["test"] == b.conditions["test"] == "lp"
+                        contact=CONTACT, test=test)
+    assert a.conditions["test"] == b.conditions["test"] == test
     assert [list(r) for r in a.regions] == [list(r) for r in b.regions]
