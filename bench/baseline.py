@@ -41,6 +41,7 @@ from scipy.spatial import ConvexHull, QhullError
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import icr_jax as icr  # noqa: E402  (mesh loading and the wrench table; hull_alone(bare=True) only)
+from icr_jax.grasp._gws import qhull_facets  # noqa: E402
 
 __all__ = ["Baseline", "BaselineResult", "hull_alone", "QHULL_OPTIONS"]
 
@@ -83,7 +84,7 @@ def hull_alone(W: np.ndarray, grasps: np.ndarray, threads: int | None = None, ba
     M, K = W.shape[1], W.shape[2]
 
     def hull(points):
-        return first_hull(icr.gws.qhull_facets, points) if bare else qhull(points)
+        return first_hull(qhull_facets, points) if bare else qhull(points)
 
     def one(g):
         return hull(W[g].reshape(len(g) * M, K))

@@ -55,7 +55,7 @@ def child(kernel: str, repeats: int) -> dict:
     obj = icr.data.cup()
     contact = icr.Frictional(mu=0.5, edges=8)
     grasps = icr.random_grasps(obj, contact, N, B, seed=0)
-    out = {"native_loops": icr.native_loops(), "options": dict(icr.xla_flags.KERNEL_OPTIONS)}
+    out = {"native_loops": icr.native_loops(), "options": dict(icr.engine.KERNEL_OPTIONS)}
     for test in ("primitive", "lp"):
         def run():
             return icr.compute_icr_batch(obj, grasps, contact, tws=icr.InsphereTWS(0.75), test=test)
