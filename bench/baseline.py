@@ -13,7 +13,7 @@ Krug, Dimitrov, Charusta, Iliev (IROS 2010), Sec. III-B:
   survives every facet; the vertex fails at its first unsatisfied zone.
 * Algorithm 2 (LP test): for every zone, scipy.optimize.linprog(method="highs") on
   minimise z  s.t.  A_zone W_s alpha + eps - z <= 0,  sum(alpha) = 1,  alpha >= 0,  z >= 0;
-  the zone passes iff z <= 1e-9 (README.md, Conventions); the vertex fails at its first
+  the zone passes iff z <= 1e-9 (docs/conventions.md); the vertex fails at its first
   failing zone.
 
 Shared with icr_jax, by design: the mesh loader (points, inward normals, neighbour lists) and

@@ -1,4 +1,4 @@
-"""Stage 3, the device: what runs under ``jax.jit``.  The decision rule (``_decision``), the
+"""The device: what runs under ``jax.jit``.  The decision rule (``_decision``), the
 inclusion tests (``_inclusion``, with the LP certificates of ``_inclusion_lp``), the growth
 kernels (``_growth``: many problems in lanes; ``_growth_native``: one vertex at a time; their
 shared pieces in ``_growth_common``) and the zone table they read (``_zone_table``).

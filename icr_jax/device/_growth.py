@@ -1,4 +1,4 @@
-"""Stage 5: region growth (jit).
+"""Region growth (jit).
 
 ``grow_many`` is the paper's breadth-first growth (Alg. 1) for many *finger problems* (one
 finger of one grasp: a seed and its zones) as a masked, fixed-shape computation.  Each of

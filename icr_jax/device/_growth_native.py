@@ -1,4 +1,4 @@
-"""Stage 5, sequential form: the "native" growth kernel for the primitive test on the CPU (jit).
+"""Sequential form: the "native" growth kernel for the primitive test on the CPU (jit).
 
 XLA's CPU runtime executes every operation of a loop body as a separate task, with a fixed
 cost per operation and step (plus generic gathers and scatters): the lane kernel

@@ -1,4 +1,4 @@
-"""Stage 4: inclusion tests of candidate vertices in a finger's search zones (jit).
+"""Inclusion tests of candidate vertices in a finger's search zones (jit).
 
 For candidate s and zone z of its finger, G = A_z W_s^T + e_z (R x M: rows are the
 zone's facets, columns the vertex's primitive wrenches).

@@ -1,4 +1,4 @@
-"""Stage 4, device part of the LP test: certificates and an interior-point solver (jit).
+"""Device part of the LP test: certificates and an interior-point solver (jit).
 
 The LP test (paper Alg. 2) asks whether the matrix game min_{alpha in simplex} max_r (G alpha)_r
 of a zone's values G is <= LP_THRESHOLD.  Every alpha gives an upper bound of that value and

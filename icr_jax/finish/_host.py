@@ -1,4 +1,4 @@
-"""Stage 4, host part: the exact float64 inclusion decisions of single vertices.
+"""Host part: the exact float64 inclusion decisions of single vertices.
 
 What the device leaves undecided (inclusion.py) is decided here, with the rule of
 decision.py and no margin: the primitive test directly, the LP test by exact certificates

@@ -1,4 +1,4 @@
-"""Stage 2, the grasp on the host: contact models and their primitive wrenches, task wrench
+"""The grasp on the host: contact models and their primitive wrenches, task wrench
 spaces, the grasp wrench space (Qhull) and its search zones, the preparation of one grasp, and
 the samplers that find force-closure grasps.
 

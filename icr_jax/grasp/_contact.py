@@ -1,6 +1,6 @@
-"""Stage 2a: contact models.  Hashable, static descriptions of the local wrench cone.
+"""Contact models.  Hashable, static descriptions of the local wrench cone.
 
-Local frame (README.md, Conventions): z along the inward normal.  ``local_columns`` returns the
+Local frame (docs/conventions.md): z along the inward normal.  ``local_columns`` returns the
 cone's columns in the order the reference library uses:
 
 * ``Frictionless``: (0, 0, F).

@@ -1,4 +1,4 @@
-"""Stage 3a: the grasp wrench space (host).  Qhull of a grasp's primitive wrenches.
+"""The grasp wrench space (host).  Qhull of a grasp's primitive wrenches.
 
 Qhull runs through scipy with the reference library's options (``"Q0"``: no pre-merging;
 ``"Qt"``, simplicial facets, is always added).  ``Q0`` raises precision errors on some real

@@ -1,7 +1,7 @@
-"""Stage 2b: primitive wrenches of every vertex (host, float64).
+"""Primitive wrenches of every vertex (host, float64).
 
 w = (R f, (p x R f + R tau_local) / lambda) with R the minimal rotation taking z to the
-inward normal (README.md, Conventions).  Planar objects: w = (f_x, f_y, (p x f)_z / lambda).
+inward normal (docs/conventions.md).  Planar objects: w = (f_x, f_y, (p x f)_z / lambda).
 """
 from __future__ import annotations
 

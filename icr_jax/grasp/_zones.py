@@ -1,4 +1,4 @@
-"""Stage 3b: primitive search zones (host), padded to static capacities.
+"""Primitive search zones (host), padded to static capacities.
 
 For every GWS vertex v owned by finger n = v // M, its zone is the set of facets
 incident to v, shifted to touch the TWS: {w : a_h . w + eps_h <= 0, h in rho_v}

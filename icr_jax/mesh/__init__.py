@@ -1,4 +1,4 @@
-"""Stage 1, the object: read a mesh file, weld it, choose inward normals, build the vertex graph,
+"""The object: read a mesh file, weld it, choose inward normals, build the vertex graph,
 and refine it with a surface model.
 
 Modules: ``_formats`` (reading files), ``_welding`` (one vertex per position), ``_normals``

@@ -1,4 +1,4 @@
-"""Stage 1, loading: a mesh file, a trimesh or arrays become a :class:`GraspObject`.
+"""Loading: a mesh file, a trimesh or arrays become a :class:`GraspObject`.
 
 The loading pipeline is one module per step: :mod:`icr_jax.mesh._formats` (reading files),
 :mod:`icr_jax.mesh._welding` (one vertex per position, clean faces), :mod:`icr_jax.mesh._normals` (bodies,

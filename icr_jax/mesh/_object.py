@@ -1,4 +1,4 @@
-"""Stage 1, the object: a triangle mesh with inward unit vertex normals and its edge graph.
+"""The object: a triangle mesh with inward unit vertex normals and its edge graph.
 
 Conventions (docs/conventions.md): normals point *into* the object; torques are taken about
 ``origin`` and divided by ``lam = max_s ||p_s||``.  Vertex ids are 0-based positions in the

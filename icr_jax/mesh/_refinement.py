@@ -35,7 +35,7 @@ made.  New vertices have no file id (``file_ids`` -1), and ``file_map`` is uncha
 Grasp sites (``obj.sites``): the vertices that are the same point of the original surface, with
 the same id and normal, at every resolution: the original vertices and the first pass's edge
 midpoints, less (``"smooth"``) those on a crease, where a finger's normal is not defined.
-Grasp samplers (:func:`icr_jax.grasp._sampling.best_grasp`, the command line) draw fingers from them,
+Grasp samplers (:func:`icr_jax.search.best_grasp`, the command line) draw fingers from them,
 so one seed gives one grasp at every resolution and its regions can be compared.
 """
 from __future__ import annotations

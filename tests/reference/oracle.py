@@ -1,6 +1,6 @@
 """An independent, deliberately literal reference implementation of ICR (test oracle).
 
-Written from the project's conventions (README.md, Conventions) and the paper (Krug et al.,
+Written from the project's conventions (docs/conventions.md) and the paper (Krug et al.,
 IROS 2010) only.  It must NOT import icr_jax: everything (``.obj`` parsing, contact cones,
 rotations, wrenches, Qhull, search zones, epsilon, inclusion tests, BFS) is re-derived here in
 plain numpy/scipy, in the simplest form that is obviously right.  Speed is secondary.

@@ -92,7 +92,7 @@ def test_icrcpp_insphere_radius(shared, model):
 
     Independent numpy re-derivations (tests/reference/oracle.py) agree with the file to 1e-9
     relative or better; 1e-8 leaves room for a different Qhull version.  A deviation means
-    the wrenches differ from the README's conventions (e.g. w = (R f, (p x R f + R tau) / lambda)).
+    the wrenches differ from the conventions of docs/conventions.md (e.g. w = (R f, (p x R f + R tau) / lambda)).
     """
     data = ref_json(f"icrcpp_{model}.json")
     obj = icr_obj(model, None)

@@ -123,7 +123,7 @@ def test_cli_workers_2_same_bytes(one_process, tmp_path):
 
 @pytest.mark.slow
 def test_slurm_example_builds_its_job_script():
-    """The README's dask-jobqueue example: the job script it would submit (no queue here)."""
+    """The dask-jobqueue example of docs/sweeps.md: the job script it would submit (no queue here)."""
     jq = pytest.importorskip("dask_jobqueue", reason="dask-jobqueue (in the cluster extra)")
     with jq.SLURMCluster(cores=1, processes=1, memory="4GB", walltime="02:00:00", queue="normal",
                          job_script_prologue=["source ~/venv/bin/activate"],
