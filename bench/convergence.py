@@ -1,7 +1,8 @@
 """Region areas against edge length: do they converge on low-poly meshes?
 
 Meshes made here (trimesh.creation): cylinders of 8, 12 and 16 sides, a low UV sphere
-(8 x 8), a rounded box and a coarse torus (12 x 8), 34 to 194 vertices.  For each, random
+(8 x 8), a rounded box, a coarse torus (12 x 8) and a thin bar (a 300 x 20 x 10 mm box), 8 to
+98 welded vertices.  For each, random
 force-closure grasps (4 fingers, Frictional(0.5, 8), InsphereTWS(0.75), primitive test: the
 command line's defaults) are drawn on the grasp sites of the mesh refined at the default
 resolution (``obj.sites``: the same points and ids at every resolution), so one grasp is
@@ -9,8 +10,8 @@ computed at every edge length.
 
 Two figures:
 
-- the halving check: each region's area at the default resolution (``AUTO_RESOLUTION`` x the
-  bounding-box diagonal) against half that edge length; the relative change of the regions
+- the halving check: each region's area at the default resolution (``"auto"``:
+  sqrt(surface area / AUTO_CELLS)) against half that edge length; the relative change of the regions
   resolved at both, median and 90th percentile, and the share of regions resolved at the default;
 - the curve: the areas of a few regions at edge lengths diagonal / 25, 50, 100, 200 with the
   smooth and the flat surface model (the flat one shrinks with the edge length).
@@ -32,7 +33,7 @@ import trimesh
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import icr_jax as icr  # noqa: E402
-from icr_jax.mesh._refinement import AUTO_RESOLUTION  # noqa: E402
+from icr_jax.mesh._refinement import AUTO_CELLS, auto_max_edge  # noqa: E402
 from provenance import HERE, library_state, machine_info  # noqa: E402
 
 
@@ -53,6 +54,7 @@ def meshes():
     yield "rounded_box", rounded_box()
     yield "torus_12x8", trimesh.creation.torus(major_radius=0.04, minor_radius=0.015, major_sections=12,
                                                minor_sections=8)
+    yield "thin_bar", trimesh.creation.box(extents=(0.3, 0.02, 0.01))   # long and thin, flat faces
 
 
 def regions_at(obj, grasps, h, surface, contact, tws):
@@ -63,8 +65,7 @@ def regions_at(obj, grasps, h, surface, contact, tws):
 
 
 def halving(name, obj, contact, tws, count, seed):
-    diag = float(np.linalg.norm(np.ptp(obj.points, axis=0)))
-    h = AUTO_RESOLUTION * diag
+    h = auto_max_edge(obj)
     base = icr.refine(obj, h)
     grasps = icr.random_grasps(base, contact, n_fingers=4, count=count, seed=seed, tws=tws, among=base.sites)
     a1, ok1, s1 = regions_at(obj, grasps, h, "smooth", contact, tws)
@@ -79,7 +80,7 @@ def halving(name, obj, contact, tws, count, seed):
 
 def curve(obj, contact, tws, seed):
     diag = float(np.linalg.norm(np.ptp(obj.points, axis=0)))
-    base = icr.refine(obj, AUTO_RESOLUTION * diag)
+    base = icr.refine(obj, auto_max_edge(obj))
     grasps = icr.random_grasps(base, contact, n_fingers=4, count=2, seed=seed, tws=tws, among=base.sites)
     out = {"grasps": grasps.tolist(), "fractions": [1 / 25, 1 / 50, 1 / 100, 1 / 200]}
     for surface in ("smooth", "flat"):
@@ -105,7 +106,8 @@ def main(argv=None):
         objs[name] = icr.from_trimesh(m, center="mass", name=name)
         rows.append(halving(name, objs[name], contact, tws, a.grasps, a.seed))
         r = rows[-1]
-        print(f"{name:14s} {r['vertices']:4d} -> {r['vertices_refined'][0]:6d} vertices: resolved "
+        print(f"{name:14s} {r['vertices']:4d} -> {r['vertices_refined'][0]:6d} vertices (edges <= "
+              f"{1e3 * r['max_edge'][0]:.3g} mm): resolved "
               f"{np.mean(r['resolved_at_default']):.2f}, area change median {np.median(r['relative_changes']):.4f}, "
               f"90th pct {np.percentile(r['relative_changes'], 90):.4f}", flush=True)
     rel = np.concatenate([r["relative_changes"] for r in rows])
@@ -121,7 +123,7 @@ def main(argv=None):
               "; ".join(" ".join(f"{row['areas_mm2'][0][k]:.3g}" for row in c[surface]) for k in range(4)))
     out = {"what": "region areas against edge length on generated low-poly meshes (bench/convergence.py)",
            "contact": "Frictional(mu=0.5, edges=8)", "tws": "InsphereTWS(0.75)", "test": "primitive",
-           "auto_resolution": AUTO_RESOLUTION, "summary": summary, "meshes": rows, "curve_cylinder_8": c,
+           "auto_cells": AUTO_CELLS, "summary": summary, "meshes": rows, "curve_cylinder_8": c,
            "wall_s": round(time.time() - t0, 1), "library": library_state(), "machine": machine_info()}
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as fh:

@@ -143,12 +143,12 @@ def resolution_type(text: str):
 
 def add_resolution_arguments(p: argparse.ArgumentParser) -> None:
     """--resolution, --surface, --crease-angle: the surface the regions are computed on."""
-    from icr_jax.mesh._refinement import AUTO_RESOLUTION, CREASE_ANGLE
+    from icr_jax.mesh._refinement import AUTO_CELLS, CREASE_ANGLE
 
     g = p.add_argument_group("surface (refinement)")
     g.add_argument("--resolution", type=resolution_type, default=None, metavar="LENGTH|auto|none",
                    help="refine the mesh until every edge is at most LENGTH (mesh units) long; 'auto' = "
-                        f"{AUTO_RESOLUTION:g} x the bounding-box diagonal, where region areas have "
+                        f"sqrt(surface area / {AUTO_CELLS}) (about {5 * AUTO_CELLS} vertices), where region areas have "
                         "converged (bench/convergence.py); 'none' = the mesh as given. Default: 'auto' for a "
                         "file, 'none' for the bundled cup")
     g.add_argument("--surface", choices=("smooth", "flat"), default="smooth",

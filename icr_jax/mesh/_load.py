@@ -137,8 +137,8 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
         (S, 3) in object numbering (checked unit to 1e-6, used as given).
       normals: ``"auto"``, ``"file"`` or ``"geometry"``.
       resolution: refine the loaded surface (:func:`icr_jax.refine`) until every edge is at most
-        this long: a length in the mesh's units, ``"auto"`` (``refinement.AUTO_RESOLUTION`` x the
-        bounding-box diagonal, the command line's default for a file), or None / ``"none"``
+        this long: a length in the mesh's units, ``"auto"`` (sqrt(surface area / 20000),
+        ``refinement.auto_max_edge``; the command line's default for a file), or None / ``"none"``
         (default: the mesh as given, as icrcpp).  The command line with the same value gives
         the same object.
       surface, crease_angle: the surface model of the refinement (``"smooth"`` or ``"flat"``;

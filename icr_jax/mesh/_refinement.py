@@ -49,14 +49,16 @@ import numpy as np
 from icr_jax.errors import InvalidMeshError, InvalidOptionError
 from icr_jax.mesh._object import GraspObject, build
 
-__all__ = ["refine", "resolve_resolution", "SURFACES", "CREASE_ANGLE", "AUTO_RESOLUTION"]
+__all__ = ["refine", "resolve_resolution", "SURFACES", "CREASE_ANGLE", "AUTO_CELLS", "auto_max_edge"]
 
 SURFACES = ("smooth", "flat")
 #: degrees between two faces' normals above which their edge is a crease (module docstring)
 CREASE_ANGLE = 60.0
-#: the ``"auto"`` resolution: the longest edge as a fraction of the bounding-box diagonal
-#: (bench/convergence.py measures region areas against it)
-AUTO_RESOLUTION = 1.0 / 100.0
+#: the ``"auto"`` resolution cuts the surface into about this many squares of the edge length
+#: (max_edge = sqrt(area / AUTO_CELLS)): the same spacing relative to the surface for a ball, a
+#: can or a thin bar, about 5 x AUTO_CELLS vertices after refining.  bench/convergence.py
+#: measures region areas against it.
+AUTO_CELLS = 20000
 
 
 def _split_once(P, N, F, parent, max_edge, every=False):
@@ -292,20 +294,27 @@ def refine(obj, max_edge: float, surface: str = "smooth", crease_angle: float = 
     return dataclasses.replace(out, origin_kind=obj.origin_kind, sites=sites)
 
 
+def auto_max_edge(obj) -> float:
+    """The ``"auto"`` longest edge of ``obj`` (mesh units): sqrt(surface area / AUTO_CELLS)."""
+    p = obj.points[np.asarray(obj.faces, np.int64)]
+    area = float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+    if not area > 0:
+        raise InvalidMeshError("resolution='auto' needs a surface of non-zero area")
+    return math.sqrt(area / AUTO_CELLS)
+
+
 def resolve_resolution(obj, resolution: Union[None, str, float]) -> Optional[float]:
     """The longest edge (mesh units) that ``resolution`` asks for on ``obj``, or None.
 
-    ``None`` or ``"none"``: keep the mesh as given.  ``"auto"``: :data:`AUTO_RESOLUTION` x the
-    bounding-box diagonal.  A positive number: that length, in the mesh's units.
+    ``None`` or ``"none"``: keep the mesh as given.  ``"auto"``: :func:`auto_max_edge`.  A
+    positive number: that length, in the mesh's units.
     """
     if resolution is None or (isinstance(resolution, str) and resolution == "none"):
         return None
     if isinstance(resolution, str):
         if resolution != "auto":
             raise InvalidOptionError(f"resolution must be a length, 'auto' or 'none', got {resolution!r}")
-        P = obj.points
-        diag = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0)))
-        return AUTO_RESOLUTION * diag
+        return auto_max_edge(obj)
     if isinstance(resolution, bool) or not isinstance(resolution, (int, float, np.floating, np.integer)) \
             or not math.isfinite(resolution) or resolution <= 0:
         raise InvalidOptionError(f"resolution must be a positive length in the mesh's units, 'auto' or "

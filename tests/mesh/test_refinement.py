@@ -8,7 +8,7 @@ import trimesh
 
 import icr_jax as icr
 import oracle as ref
-from icr_jax.mesh._refinement import AUTO_RESOLUTION, CREASE_ANGLE
+from icr_jax.mesh._refinement import AUTO_CELLS, CREASE_ANGLE
 
 CONTACT = icr.Frictional(0.5, 8)
 
@@ -89,9 +89,9 @@ def test_load_object_resolution_is_the_command_lines_object(tmp_path, cyl8):
     plain = quiet(icr.load_object, p)
     assert "refined" not in plain.info and plain.sites is None
     auto = quiet(icr.load_object, p, resolution="auto")
-    diag = float(np.linalg.norm(np.ptp(plain.points, axis=0)))
-    assert auto.info["refined"]["max_edge"] == pytest.approx(AUTO_RESOLUTION * diag)
-    again = icr.refine(plain, AUTO_RESOLUTION * diag, crease_angle=CREASE_ANGLE)
+    h = np.sqrt(trimesh.Trimesh(plain.points, plain.faces).area / AUTO_CELLS)   # area by trimesh
+    assert auto.info["refined"]["max_edge"] == pytest.approx(h)
+    again = icr.refine(plain, h, crease_angle=CREASE_ANGLE)
     np.testing.assert_array_equal(auto.points, again.points)
     np.testing.assert_array_equal(auto.normals, again.normals)
     from icr_jax.cli import _main as cli
