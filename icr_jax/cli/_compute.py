@@ -7,10 +7,11 @@ import json
 
 import numpy as np
 
-from icr_jax.cli._main import (MODEL_HELP, CLIError, Command, add_contact_arguments, add_ids_argument, add_model_arguments,
-                               add_output_arguments, add_resolution_arguments, add_test_arguments,
-                               add_tws_arguments, contact_from_args, enable_x64_if, is_bundled, load_model,
-                               number_type, parse_views, point_type, tws_from_args, vertex_id_type)
+from icr_jax.cli._main import (MODEL_HELP, CLIError, Command, add_contact_arguments, add_picture_arguments,
+                               add_ids_argument, add_model_arguments, add_output_arguments,
+                               add_resolution_arguments, add_test_arguments, add_tws_arguments, contact_from_args,
+                               enable_x64_if, is_bundled, load_model, number_type, point_type, tws_from_args,
+                               vertex_id_type)
 from icr_jax.cli._report import print_summary, say, with_file_ids, write_json
 
 __all__ = ["COMMANDS", "refinement_line"]
@@ -102,8 +103,9 @@ def _run_compute(args: argparse.Namespace) -> int:
     tws = tws_from_args(args)
     resolution = args.resolution or ("none" if is_bundled(args.model) else "auto")
     obj = load_model(args.model, args.center, args.normals, resolution, args.surface, args.crease_angle)
-    if refinement_line(obj):
-        say(args, refinement_line(obj))
+    refined = refinement_line(obj)
+    if refined:
+        say(args, refined)
     grasp, how, res = _choose_grasp(args, obj, contact, tws)
     if how:
         say(args, how)
@@ -154,12 +156,7 @@ def _configure_render(p: argparse.ArgumentParser) -> None:
                    help="the mesh the result was computed on: " + MODEL_HELP)
     p.add_argument("--png", required=True, metavar="OUT.png",
                    help="the PNG to write; parent directories are created")
-    p.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
-                   help="'regions' (one view per finger, facing its region) or comma-separated camera "
-                        "views: front, back, side, left, top, bottom, iso (default: %(default)s)")
-    p.add_argument("--dpi", type=number_type("int", 20, 1000), default=110,
-                   help="resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
-    p.add_argument("--title", default=None, help="title (default: model, contact, TWS, test, ICR points)")
+    add_picture_arguments(p)
     p.add_argument("--normals", choices=("auto", "file", "geometry"), default=None,
                    help="normals policy to load MODEL with (default: the result's conditions.normals)")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")

@@ -37,7 +37,7 @@ __all__ = ["main", "build_parser", "default_commands", "Command", "COMMAND_MODUL
            "add_model_arguments", "add_contact_arguments", "add_tws_arguments", "add_test_arguments",
            "add_output_arguments", "load_model", "contact_from_args", "tws_from_args", "write_json",
            "enable_x64_if", "add_ids_argument", "add_resolution_arguments", "number_type", "vertex_id_type",
-           "resolution_type", "point_type", "parse_views", "is_bundled", "MODEL_HELP"]
+           "resolution_type", "point_type", "parse_views", "is_bundled", "MODEL_HELP", "add_picture_arguments"]
 
 PROG = "icr-jax"
 
@@ -219,6 +219,16 @@ def add_test_arguments(p: argparse.ArgumentParser) -> None:
                         "float32 is faster")
 
 
+def add_picture_arguments(g) -> None:
+    """--views, --dpi, --title: how a PNG is drawn (compute --png and render)."""
+    g.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
+                   help="camera views for the PNG: 'regions' (one per finger, facing its region) or "
+                        "comma-separated names: front, back, side, left, top, bottom, iso (default: %(default)s)")
+    g.add_argument("--dpi", type=number_type("int", 20, 1000), default=110,
+                   help="PNG resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
+    g.add_argument("--title", default=None, help="PNG title (default: model, contact, TWS, test, ICR points)")
+
+
 def add_output_arguments(p: argparse.ArgumentParser, json_required: bool = False) -> None:
     """--json, --png, --views, --dpi, --title, --quiet."""
     g = p.add_argument_group("output")
@@ -229,12 +239,7 @@ def add_output_arguments(p: argparse.ArgumentParser, json_required: bool = False
     g.add_argument("--png", metavar="OUT.png",
                    help="also draw the regions on the mesh into this PNG (needs matplotlib); parent "
                         "directories are created")
-    g.add_argument("--views", type=parse_views, default="regions", metavar="V1,V2,...",
-                   help="camera views for --png: 'regions' (one per finger, facing its region) or "
-                        "comma-separated names: front, back, side, left, top, bottom, iso (default: %(default)s)")
-    g.add_argument("--dpi", type=number_type("int", 20, 1000), default=110,
-                   help="PNG resolution in dots per inch; each view is 4 inches wide (default: %(default)s)")
-    g.add_argument("--title", default=None, help="PNG title (default: model, contact, TWS, test, ICR points)")
+    add_picture_arguments(g)
     g.add_argument("-q", "--quiet", action="store_true",
                    help="print nothing on success (errors still go to stderr)")
 
