@@ -19,7 +19,7 @@ from icr_jax.mesh import _normals as nmod
 from icr_jax.mesh import _welding as welding
 from icr_jax.mesh._graph import edge_graph
 from icr_jax.mesh._object import GraspObject, MeshWarning, as_array, build, validate
-from icr_jax.mesh._refinement import CREASE_ANGLE, SURFACES, refine, resolve_resolution
+from icr_jax.mesh._refinement import CREASE_ANGLE, check_surface, refine, resolve_resolution
 
 __all__ = ["load_object", "from_trimesh", "from_arrays"]
 
@@ -144,8 +144,7 @@ def load_object(path: Union[str, os.PathLike], center: Optional[Union[str, np.nd
       surface, crease_angle: the surface model of the refinement (``"smooth"`` or ``"flat"``;
         degrees, default ``refinement.CREASE_ANGLE``); see :mod:`icr_jax.mesh._refinement`.
     """
-    if surface not in SURFACES:
-        raise InvalidMeshError(f"surface must be one of {SURFACES}, got {surface!r}")
+    check_surface(surface)   # before the file is read
     if not isinstance(path, (str, os.PathLike)):
         raise InvalidMeshError(f"a mesh path must be a string or path, got {type(path).__name__}: {path!r}")
     path = os.fspath(path)

@@ -49,7 +49,7 @@ import numpy as np
 from icr_jax.errors import InvalidMeshError, InvalidOptionError
 from icr_jax.mesh._object import GraspObject, build
 
-__all__ = ["refine", "resolve_resolution", "SURFACES", "CREASE_ANGLE", "AUTO_CELLS", "auto_max_edge"]
+__all__ = ["refine", "resolve_resolution", "check_surface", "SURFACES", "CREASE_ANGLE", "AUTO_CELLS", "auto_max_edge"]
 
 SURFACES = ("smooth", "flat")
 #: degrees between two faces' normals above which their edge is a crease (module docstring)
@@ -237,14 +237,19 @@ def _flat_normals(P, F, N0, N_mid):
     return np.where(ok[:, None], g * sign[:, None], N_mid)
 
 
+def check_surface(surface) -> None:
+    """InvalidOptionError unless ``surface`` is one of :data:`SURFACES`."""
+    if surface not in SURFACES:
+        raise InvalidOptionError(f"surface must be one of {SURFACES}, got {surface!r}")
+
+
 def _check_refine_args(obj, max_edge, surface, crease_angle):
     if not isinstance(obj, GraspObject) or obj.dim != 3:
         raise InvalidMeshError("refine needs a 3-D GraspObject (icr.load_object)")
     if not (isinstance(max_edge, (int, float, np.floating, np.integer)) and not isinstance(max_edge, bool)
             and np.isfinite(max_edge) and max_edge > 0):
         raise InvalidOptionError(f"max_edge must be a positive length in the mesh's units, got {max_edge!r}")
-    if surface not in SURFACES:
-        raise InvalidOptionError(f"surface must be one of {SURFACES}, got {surface!r}")
+    check_surface(surface)
     if not (isinstance(crease_angle, (int, float, np.floating, np.integer)) and not isinstance(crease_angle, bool)
             and 0 <= crease_angle <= 180):
         raise InvalidOptionError(f"crease_angle must be in degrees, 0..180, got {crease_angle!r}")

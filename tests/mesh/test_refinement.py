@@ -99,6 +99,8 @@ def test_load_object_resolution_is_the_command_lines_object(tmp_path, cyl8):
     np.testing.assert_array_equal(same.normals, auto.normals)
     with pytest.raises(icr.InvalidOptionError):
         quiet(icr.load_object, p, resolution="fine")
+    with pytest.raises(icr.InvalidOptionError, match="surface"):      # the refine's own check, before reading
+        icr.load_object(p, resolution="auto", surface="round")
 
 
 def test_regions_on_the_refined_graph_equal_the_reference():
